@@ -1,0 +1,173 @@
+"""Typed configs and named presets. One design for the whole course.
+
+A run is described by one :class:`Config` made of four parts:
+
+* :class:`UnetConfig`      the ConditionalUnet1D's size;
+* :class:`SchedulerConfig` the noise schedule and how to sample at evaluation;
+* :class:`HorizonConfig`   T_o, T_p, T_a (see the timeline below);
+* :class:`TrainConfig`     the optimiser, EMA and loop settings.
+
+Every field has a one-line meaning, every part validates itself in ``__post_init__`` and raises a
+``ValueError`` that names the field. ``Config.to_dict()`` gives plain data (what checkpoints
+store) and ``Config.from_dict`` reads it back. Presets are named, CPU presets first:
+``get_preset("cpu")``; ``replace(cfg, train=...)`` adjusts one.
+
+The horizons, at time step t (``o`` observed, ``a`` executed, ``p`` predicted)::
+
+    t:        t-1  t   t+1 ...                        t+14
+    obs:      |o|  |o|                                        T_o = 2 observations
+    executed:      |a| |a| |a| |a| |a| |a| |a| |a|            T_a = 8 actions, then re-plan
+    predicted:|p|  |p| |p| |p| |p| |p| |p| |p| |p| ... |p|    T_p = 16 actions
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from .schedulers import BETA_SCHEDULES, PREDICTION_TYPES
+
+__all__ = ["UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig", "Config",
+           "PRESETS", "get_preset", "replace"]
+
+
+def _require(cond: bool, name: str, msg: str) -> None:
+    if not cond:
+        raise ValueError(f"{name}: {msg}")
+
+
+@dataclass(frozen=True)
+class UnetConfig:
+    down_dims: tuple[int, ...] = (64, 128, 256)  # channels per U-Net level (the paper: 256, 512, 1024)
+    kernel_size: int = 5                          # temporal kernel of every conv block
+    n_groups: int = 8                             # GroupNorm groups
+    diffusion_step_embed_dim: int = 256           # size of the sinusoidal step embedding
+    cond_predict_scale: bool = True               # FiLM with scale and bias (True) or bias only
+
+    def __post_init__(self):
+        object.__setattr__(self, "down_dims", tuple(int(d) for d in self.down_dims))
+        _require(len(self.down_dims) >= 1, "UnetConfig.down_dims", "needs at least one level")
+        for d in self.down_dims:
+            _require(d > 0 and d % self.n_groups == 0, "UnetConfig.down_dims",
+                     f"{d} must be positive and divisible by n_groups={self.n_groups}")
+        _require(self.kernel_size % 2 == 1, "UnetConfig.kernel_size", f"must be odd, got {self.kernel_size}")
+        _require(self.diffusion_step_embed_dim % 2 == 0 and self.diffusion_step_embed_dim > 0,
+                 "UnetConfig.diffusion_step_embed_dim", "must be a positive even number")
+
+
+@dataclass(frozen=True)
+class SchedulerConfig:
+    num_train_timesteps: int = 100             # K, diffusion steps in training
+    beta_schedule: str = "squaredcos_cap_v2"   # "linear" or "squaredcos_cap_v2"
+    prediction_type: str = "epsilon"           # what the network predicts: "epsilon", "sample", "v_prediction"
+    clip_sample: bool = True                   # clip the x_0 estimate to +-clip_sample_range
+    clip_sample_range: float = 1.0             # data are normalised to [-1, 1]
+    sampler: str = "ddim"                      # "ddpm" or "ddim" at evaluation
+    num_inference_steps: int = 10              # reverse steps at evaluation
+    eta: float = 0.0                           # DDIM noise (0 = deterministic)
+
+    def __post_init__(self):
+        _require(self.num_train_timesteps >= 1, "SchedulerConfig.num_train_timesteps", "must be >= 1")
+        _require(self.beta_schedule in BETA_SCHEDULES, "SchedulerConfig.beta_schedule",
+                 f"{self.beta_schedule!r} is not one of {BETA_SCHEDULES}")
+        _require(self.prediction_type in PREDICTION_TYPES, "SchedulerConfig.prediction_type",
+                 f"{self.prediction_type!r} is not one of {PREDICTION_TYPES}")
+        _require(self.sampler in ("ddpm", "ddim"), "SchedulerConfig.sampler", f"{self.sampler!r} is not ddpm or ddim")
+        _require(1 <= self.num_inference_steps <= self.num_train_timesteps,
+                 "SchedulerConfig.num_inference_steps", f"must be in [1, {self.num_train_timesteps}]")
+        _require(self.eta >= 0, "SchedulerConfig.eta", "must be >= 0")
+
+    def scheduler_kwargs(self) -> dict:
+        return dict(num_train_timesteps=self.num_train_timesteps, beta_schedule=self.beta_schedule,
+                    prediction_type=self.prediction_type, clip_sample=self.clip_sample,
+                    clip_sample_range=self.clip_sample_range)
+
+
+@dataclass(frozen=True)
+class HorizonConfig:
+    n_obs_steps: int = 2       # T_o, observations the policy conditions on
+    horizon: int = 16          # T_p, actions predicted per inference
+    n_action_steps: int = 8    # T_a, actions executed before re-planning
+
+    def __post_init__(self):
+        _require(self.n_obs_steps >= 1, "HorizonConfig.n_obs_steps", "T_o must be >= 1")
+        _require(self.horizon >= 1, "HorizonConfig.horizon", "T_p must be >= 1")
+        _require(1 <= self.n_action_steps <= self.horizon - self.n_obs_steps + 1, "HorizonConfig.n_action_steps",
+                 f"T_a={self.n_action_steps} must be in [1, T_p - T_o + 1 = {self.horizon - self.n_obs_steps + 1}]")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    batch_size: int = 256              # samples per optimiser step (before accumulation)
+    lr: float = 1e-3                   # peak AdamW learning rate (the paper's 1e-4 assumes thousands of epochs)
+    weight_decay: float = 1e-6         # AdamW weight decay
+    betas: tuple[float, float] = (0.95, 0.999)  # AdamW betas, as the reference
+    warmup_steps: int = 100            # linear warm-up before the cosine decay
+    num_steps: int = 1500              # optimiser steps in total
+    grad_accum: int = 1                # micro-batches per optimiser step
+    ema_power: float = 0.75            # EMA warm-up power
+    ema_max_decay: float = 0.9999      # EMA decay cap
+    val_every: int = 100               # steps between validation losses
+    sample_every: int = 250            # steps between sampled-action MSE on a fixed training batch
+    seed: int = 0                      # seeds torch, numpy and the data order
+
+    def __post_init__(self):
+        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        for name in ("batch_size", "num_steps", "grad_accum", "val_every", "sample_every"):
+            _require(getattr(self, name) >= 1, f"TrainConfig.{name}", "must be >= 1")
+        _require(self.lr > 0, "TrainConfig.lr", "must be positive")
+        _require(self.warmup_steps >= 0, "TrainConfig.warmup_steps", "must be >= 0")
+        _require(0 < self.ema_power, "TrainConfig.ema_power", "must be positive")
+        _require(0 <= self.ema_max_decay < 1, "TrainConfig.ema_max_decay", "must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class Config:
+    unet: UnetConfig = field(default_factory=UnetConfig)
+    scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
+    horizon: HorizonConfig = field(default_factory=HorizonConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    name: str = "custom"               # the preset it came from, for records
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict of str/int/float/bool/list, safe for ``torch.load(weights_only=True)``."""
+        def plain(v):
+            if isinstance(v, tuple):
+                return [plain(x) for x in v]
+            return v
+        return {f.name: ({k: plain(v) for k, v in dataclasses.asdict(getattr(self, f.name)).items()}
+                         if dataclasses.is_dataclass(getattr(self, f.name)) else getattr(self, f.name))
+                for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Config":
+        parts = {"unet": UnetConfig, "scheduler": SchedulerConfig, "horizon": HorizonConfig, "train": TrainConfig}
+        kwargs = {}
+        for key, value in d.items():
+            if key in parts:
+                known = {f.name for f in fields(parts[key])}
+                unknown = set(value) - known
+                if unknown:
+                    raise ValueError(f"Config.{key}: unknown fields {sorted(unknown)}")
+                kwargs[key] = parts[key](**value)
+            elif key == "name":
+                kwargs[key] = value
+            else:
+                raise ValueError(f"Config: unknown part {key!r}")
+        return cls(**kwargs)
+
+
+PRESETS: dict[str, Config] = {
+    # The course's default: trains in minutes on a 2-core CPU.
+    "cpu": Config(name="cpu"),
+    # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
+    "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
+                    train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),
+}
+
+
+def get_preset(name: str) -> Config:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[name]
