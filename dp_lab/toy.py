@@ -27,7 +27,7 @@ from .normalize import MinMaxNormalizer
 from .train import make_lr_schedule, make_optimizer, seed_everything
 
 __all__ = ["RADIUS", "HORIZON", "make_demos", "classify", "mode_shares", "side_switches",
-           "MLPRegressor", "ToyResult", "train_diffusion", "train_regressor", "sample_paths",
+           "nearest_demo_distance", "MLPRegressor", "ToyResult", "train_diffusion", "train_regressor", "sample_paths",
            "sample_single_steps", "toy_config"]
 
 RADIUS = 0.35      # obstacle radius, centred at the origin
@@ -49,9 +49,12 @@ def make_demos(n: int, seed: int = 0, noise: float = 0.02) -> tuple[np.ndarray, 
 
 
 def classify(paths: np.ndarray) -> np.ndarray:
-    """Label each path (N, 16, 2): -1 left, +1 right, 0 'gap' (it touches the obstacle)."""
+    """Label each path (N, 16, 2): -1 left, +1 right, 0 'gap' (the path, as straight segments, hits the obstacle)."""
     paths = np.asarray(paths)
-    hits = (np.linalg.norm(paths, axis=-1) < RADIUS).any(axis=1)
+    # check the segments between waypoints too, at 8 points each: a zig-zag can jump the obstacle
+    w = np.linspace(0, 1, 8, endpoint=False)[:, None]
+    dense = paths[:, :-1, None] * (1 - w) + paths[:, 1:, None] * w  # (N, 15, 8, 2)
+    hits = (np.linalg.norm(dense, axis=-1) < RADIUS).any(axis=(1, 2))
     side = np.sign(paths[:, MIDDLE, 0].mean(axis=1))
     return np.where(hits, 0, side).astype(int)
 
@@ -66,6 +69,14 @@ def side_switches(paths: np.ndarray) -> float:
     """Share of paths whose waypoints beside the obstacle are not all on one side (mode mixing)."""
     x = np.asarray(paths)[:, MIDDLE, 0]
     return float(((x > 0).any(axis=1) & (x < 0).any(axis=1)).mean())
+
+
+def nearest_demo_distance(paths: np.ndarray, demos: np.ndarray) -> float:
+    """Mean over paths (N, 16, 2) of the RMS waypoint distance to the closest demo (M, 16, 2)."""
+    a = np.asarray(paths).reshape(len(paths), -1)
+    b = np.asarray(demos).reshape(len(demos), -1)
+    d2 = (a ** 2).sum(1)[:, None] + (b ** 2).sum(1)[None, :] - 2 * a @ b.T
+    return float(np.sqrt(np.maximum(d2.min(axis=1), 0) / HORIZON).mean())
 
 
 def toy_config(fast: bool = False) -> Config:
