@@ -270,10 +270,14 @@ def camera_names_of(task: str, robot: str = "Panda") -> tuple[str, ...]:
 def apply_render_settings(env) -> bool:
     """Turn off offscreen shadows, reflections and multisampling; cheap and idempotent.
 
-    Measured in robosuite 1.5.2 Lift at 84x84 (see the report in benchmarks/): about 2.5x faster per
-    frame, mean pixel difference under 1/255. The settings live on the render context, which
-    robosuite rebuilds on every model reload (``reset_from_xml_string``, hard reset), so call this
-    after each reload (:func:`reset_seeded` and :func:`reset_from_xml` do).
+    Measured on Lift's agentview at 84x84 (Mesa llvmpipe EGL, 2 CPU cores, one run): 41-51 ms a
+    frame with robosuite's defaults, 18-19 ms with shadows and reflections off, 11-12 ms with
+    multisampling off too (3.6-4.3x). Mean absolute pixel difference 1.5/255 (0.5 from shadows and
+    reflections, 1.0 from no anti-aliasing), at most 112/255 on a few edge and shadow pixels.
+
+    The settings live on the render context, which robosuite rebuilds on every model reload
+    (``reset_from_xml_string``, hard reset), so call this after each reload (:func:`reset_seeded`
+    and :func:`reset_from_xml` do).
 
     Three switches, and where robosuite 1.5.2 keeps them:
 
