@@ -1,7 +1,11 @@
 """The command line: ``python -m dp_lab <command> --help``.
 
-Commands:
-    quickstart   run the course's main job end to end and write its outputs
+Commands, in the order of the data path:
+    collect        scripted demos -> robosuite demo.hdf5 (through DataCollectionWrapper)
+    convert        robomimic's convert_robosuite: env_args, num_samples, train/valid mask
+    states-to-obs  robomimic's dataset_states_to_obs: render cameras and low-dim obs from states
+    to-zarr        robomimic-style image hdf5 -> compressed zarr replay buffer
+    quickstart     the course's main job, end to end
 """
 
 from __future__ import annotations
@@ -11,9 +15,56 @@ import sys
 from pathlib import Path
 
 
-def cmd_quickstart(args: argparse.Namespace) -> int:
+def _add(sub, name: str, help: str, description: str | None = None) -> argparse.ArgumentParser:
+    return sub.add_parser(name, help=help, description=description or help,
+                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+
+
+def cmd_collect(a: argparse.Namespace) -> int:
+    from .data.robosuite_io import record_demos
+    r = record_demos(a.task, a.n_demos, a.out, seed_start=a.seed, robot=a.robot, max_steps=a.max_steps,
+                     overwrite=a.overwrite)
+    print(f"{r['successes']} demos ({r['attempts']} attempts, mean {sum(r['steps']) / len(r['steps']):.0f} steps) "
+          f"-> {r['path']}")
+    return 0
+
+
+def cmd_convert(a: argparse.Namespace) -> int:
+    from .data.robosuite_io import convert
+    print(f"converted {convert(a.dataset, val_ratio=a.val_ratio)}")
+    return 0
+
+
+def cmd_states_to_obs(a: argparse.Namespace) -> int:
+    import time
+
+    from .data.robosuite_io import states_to_obs
+    t0 = time.perf_counter()
+    out = states_to_obs(a.dataset, a.output_name, done_mode=a.done_mode, camera_names=a.camera_names,
+                        camera_height=a.camera_height, camera_width=a.camera_width, workers=a.workers,
+                        n_demos=a.n, exclude_next_obs=a.exclude_next_obs, overwrite=a.overwrite)
+    import h5py
+    with h5py.File(out) as f:
+        total = int(f["data"].attrs["total"])
+    dt = time.perf_counter() - t0
+    print(f"{total} transitions in {dt:.1f} s ({total / dt:.1f} transitions/s) -> {out}")
+    return 0
+
+
+def cmd_to_zarr(a: argparse.Namespace) -> int:
+    from .data.robosuite_io import hdf5_to_zarr
+    buf = hdf5_to_zarr(a.dataset, a.out, obs_keys=a.obs_keys, overwrite=a.overwrite)
+    rep = buf.compression_report()
+    raw = sum(r["raw_bytes"] for r in rep.values())
+    stored = sum(r["stored_bytes"] for r in rep.values())
+    print(f"{buf.n_episodes} episodes, {buf.n_steps} steps, {raw / 2**20:.1f} MiB raw -> "
+          f"{stored / 2**20:.1f} MiB on disk ({raw / max(stored, 1):.1f}x) -> {a.out}")
+    return 0
+
+
+def cmd_quickstart(a: argparse.Namespace) -> int:
     from .quickstart import run_toy
-    out = run_toy(Path(args.out), fast=args.fast)
+    out = run_toy(Path(a.out), fast=a.fast)
     print(f"figure: {out['figure']}")
     print(f"diffusion samples  left {out['diffusion']['left']:.0%}  right {out['diffusion']['right']:.0%}  "
           f"through the obstacle {out['diffusion']['gap']:.0%}")
@@ -24,19 +75,61 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .runtime import is_fast
     p = argparse.ArgumentParser(prog="python -m dp_lab", description="Diffusion Policy course tools.")
-    sub = p.add_subparsers(dest="command", required=True)
-    q = sub.add_parser("quickstart", help="run the course end to end (for now: the 2D multimodal toy)",
-                       description="Train the 2D multimodal toy (diffusion vs MSE regression) and write its figure.")
-    q.add_argument("--out", default="outputs/quickstart", help="output folder (default: %(default)s)")
-    q.add_argument("--fast", action="store_true", default=is_fast(),
-                   help="shrink training, as DP_LAB_FAST=1 does (default: %(default)s)")
-    q.set_defaults(func=cmd_quickstart)
+    sub = p.add_subparsers(dest="command", required=True, metavar="command")
+
+    c = _add(sub, "collect", "record scripted expert demos into a robosuite demo.hdf5")
+    c.add_argument("--task", default="Lift", choices=["Lift", "Stack"])
+    c.add_argument("--n-demos", type=int, default=20, help="successful demos to record")
+    c.add_argument("--out", default="outputs/lift/demo.hdf5", help="output demo.hdf5")
+    c.add_argument("--seed", type=int, default=0, help="first episode seed; attempt i uses seed + i")
+    c.add_argument("--robot", default="Panda")
+    c.add_argument("--max-steps", type=int, default=None, help="step limit per episode (default: per task)")
+    c.add_argument("--overwrite", action="store_true")
+    c.set_defaults(func=cmd_collect)
+
+    c = _add(sub, "convert", "add robomimic's env_args, num_samples and train/valid mask (in place)")
+    c.add_argument("--dataset", required=True, help="a robosuite demo.hdf5")
+    c.add_argument("--val-ratio", type=float, default=0.1)
+    c.set_defaults(func=cmd_convert)
+
+    c = _add(sub, "states-to-obs", "render observations from a demo file's states (robomimic's dataset_states_to_obs)")
+    c.add_argument("--dataset", required=True, help="a converted demo.hdf5")
+    c.add_argument("--output-name", "--output_name", default="image.hdf5",
+                   help="output file name (beside the dataset) or path")
+    c.add_argument("--done-mode", "--done_mode", type=int, default=2, choices=[0, 1, 2],
+                   help="0: done on success, 1: done at the end, 2: both")
+    c.add_argument("--camera-names", "--camera_names", nargs="*", default=["agentview", "robot0_eye_in_hand"])
+    c.add_argument("--camera-height", "--camera_height", type=int, default=84)
+    c.add_argument("--camera-width", "--camera_width", type=int, default=84)
+    c.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
+    c.add_argument("--n", type=int, default=None, help="only the first n demos")
+    c.add_argument("--exclude-next-obs", "--exclude_next_obs", action="store_true",
+                   help="skip next_obs (halves the file; training does not use it)")
+    c.add_argument("--overwrite", action="store_true")
+    c.set_defaults(func=cmd_states_to_obs)
+
+    c = _add(sub, "to-zarr", "write a robomimic-style image hdf5 into a compressed zarr replay buffer")
+    c.add_argument("--dataset", required=True, help="an image hdf5 from states-to-obs")
+    c.add_argument("--out", required=True, help="output folder, e.g. lift.zarr")
+    c.add_argument("--obs-keys", nargs="*", default=None, help="obs keys to keep (default: all)")
+    c.add_argument("--overwrite", action="store_true")
+    c.set_defaults(func=cmd_to_zarr)
+
+    c = _add(sub, "quickstart", "run the course end to end (for now: the 2D multimodal toy)",
+             "Train the 2D multimodal toy (diffusion vs MSE regression) and write its figure.")
+    c.add_argument("--out", default="outputs/quickstart", help="output folder")
+    c.add_argument("--fast", action="store_true", default=is_fast(), help="shrink training, as DP_LAB_FAST=1 does")
+    c.set_defaults(func=cmd_quickstart)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (ValueError, FileExistsError, FileNotFoundError) as exc:  # bad input: a message, not a traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

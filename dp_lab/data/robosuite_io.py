@@ -1,0 +1,496 @@
+"""robosuite and robomimic hdf5 files: record demos, convert, render states to observations.
+
+The data path's first three steps, each a function and a command (``python -m dp_lab <cmd>``):
+
+1. ``collect`` (:func:`record_demos`): scripted experts through robosuite's ``DataCollectionWrapper``
+   into the ``demo.hdf5`` layout robosuite's ``collect_human_demonstrations`` writes::
+
+       data                attrs: date, time, repository_version, env, env_info (JSON)
+       data/demo_1         attrs: model_file (the MJCF XML the episode ran in)
+           states          (T, D_state) flattened MuJoCo states, states[t] is the state before actions[t]
+           actions         (T, D_a)
+
+2. ``convert`` (:func:`convert`), robomimic's ``convert_robosuite`` step, in place: ``data.attrs["env_args"]``
+   (JSON: type 1 = robosuite, env_name, env_version, env_kwargs), ``num_samples`` per demo, ``total``,
+   and a train/valid split as ``mask/train`` and ``mask/valid`` (demo names as bytes).
+
+3. ``states-to-obs`` (:func:`states_to_obs`), robomimic's ``dataset_states_to_obs`` step: reload each
+   demo's ``model_file``, set every state, and write what the robot would have seen::
+
+       data/demo_N/obs/<key>        (T, ...)  low-dim keys, and <camera>_image (T, H, W, 3) uint8, upright
+       data/demo_N/next_obs/<key>   (T, ...)  the observation after actions[t]
+       data/demo_N/{actions, states, rewards, dones}
+
+   ``done_mode`` as robomimic: 0 done when the next state is a success, 1 done at the last step only,
+   2 both. Each state is rendered once (next_obs is obs shifted by one, plus the final frame),
+   demos are spread over worker processes, and render settings are re-applied after every reload.
+
+Demos are read in numeric order (``demo_0``/``demo_1`` first, ``demo_10`` after ``demo_9``). Every
+output is written to a temporary path and renamed at the end, so an error or Ctrl-C leaves nothing
+partial behind. Bad input raises :class:`DatasetError`, naming the file, the demo and the key.
+
+A demo recorded by hand with robosuite's keyboard teleop goes through unchanged::
+
+    python -m robosuite.scripts.collect_human_demonstrations --environment Lift --robots Panda \\
+        --device keyboard --directory demos/
+    python -m dp_lab convert --dataset demos/<timestamp>/demo.hdf5
+    python -m dp_lab states-to-obs --dataset demos/<timestamp>/demo.hdf5 --output-name image.hdf5
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import datetime
+import json
+import multiprocessing
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import h5py
+import numpy as np
+
+from .atomic import atomic_output
+
+__all__ = ["DatasetError", "demo_keys", "read_env_args", "check_demos", "record_demos", "gather_demos",
+           "convert", "states_to_obs", "DEFAULT_CAMERAS", "iter_demos"]
+
+DEFAULT_CAMERAS = ("agentview", "robot0_eye_in_hand")
+_DEMO = re.compile(r"^demo_(\d+)$")
+ROBOSUITE_ENV_TYPE = 1  # robomimic's EnvType.ROBOSUITE_TYPE
+
+
+class DatasetError(ValueError):
+    """A dataset file that can't be used, with the file, demo and key it is about."""
+
+
+# ------------------------------------------------------------------------------------------------
+# Reading and checking
+# ------------------------------------------------------------------------------------------------
+
+def _open(path: str | os.PathLike, mode: str = "r") -> h5py.File:
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file")
+    if not h5py.is_hdf5(path):
+        raise DatasetError(f"{path}: not an HDF5 file; expected a robosuite demo.hdf5 or a robomimic hdf5")
+    f = h5py.File(path, mode)
+    if "data" not in f or not isinstance(f["data"], h5py.Group):
+        f.close()
+        raise DatasetError(f"{path}: not a robosuite or robomimic dataset: it has no 'data' group "
+                           f"(top-level keys: {sorted(h5py.File(path, 'r').keys())})")
+    return f
+
+
+def demo_keys(f: h5py.File) -> list[str]:
+    """The ``demo_N`` groups under ``data/``, in numeric order. Raises if there are none."""
+    keys = [k for k in f["data"].keys() if _DEMO.match(k)]
+    if not keys:
+        raise DatasetError(f"{f.filename}: empty dataset: no demo_N groups under data/")
+    return sorted(keys, key=lambda k: int(_DEMO.match(k).group(1)))
+
+
+def check_demos(f: h5py.File, need_obs: Sequence[str] = ()) -> list[str]:
+    """Check every demo has model_file, states and actions of the same length (and ``need_obs`` keys)."""
+    keys = demo_keys(f)
+    for k in keys:
+        g = f["data"][k]
+        where = f"{f.filename}: data/{k}"
+        if "model_file" not in g.attrs:
+            raise DatasetError(f"{where}: no 'model_file' attribute (the MJCF XML the demo ran in). "
+                               "robosuite's DataCollectionWrapper records it; re-record the demo with it.")
+        for key in ("states", "actions"):
+            if key not in g:
+                raise DatasetError(f"{where}: no '{key}' dataset")
+        n_s, n_a = g["states"].shape[0], g["actions"].shape[0]
+        if n_s != n_a:
+            raise DatasetError(f"{where}: {n_s} states but {n_a} actions; states[t] must be the state "
+                               "before actions[t], one each")
+        if n_a == 0:
+            raise DatasetError(f"{where}: the demo has no steps")
+        for key in need_obs:
+            if "obs" not in g or key not in g["obs"]:
+                have = sorted(g["obs"].keys()) if "obs" in g else []
+                raise DatasetError(f"{where}: unknown obs key {key!r}; this file has {have}")
+    return keys
+
+
+def read_env_args(f: h5py.File) -> dict:
+    """robomimic's env meta (``data.attrs['env_args']``); tells to run ``convert`` if it is missing."""
+    if "env_args" not in f["data"].attrs:
+        hint = " (it has robosuite's env_info: run `python -m dp_lab convert --dataset ...` first)" \
+            if "env_info" in f["data"].attrs else ""
+        raise DatasetError(f"{f.filename}: no data.attrs['env_args']{hint}")
+    return json.loads(f["data"].attrs["env_args"])
+
+
+def iter_demos(path: str | os.PathLike, keys: Sequence[str] | None = None) -> Iterator[tuple[str, dict]]:
+    """Yield (demo name, {"actions": ..., "<obs key>": ...}) from a robomimic image hdf5, in order."""
+    with _open(path) as f:
+        names = check_demos(f, need_obs=keys or ())
+        for name in names:
+            g = f["data"][name]
+            obs_keys = list(keys) if keys is not None else sorted(g["obs"].keys())
+            ep = {"action": g["actions"][()]}
+            for k in obs_keys:
+                ep[k] = g["obs"][k][()]
+            yield name, ep
+
+
+# ------------------------------------------------------------------------------------------------
+# 1. Recording
+# ------------------------------------------------------------------------------------------------
+
+def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_info: dict,
+                 seeds: Sequence[int] | None = None, overwrite: bool = False) -> Path:
+    """Gather DataCollectionWrapper's episode folders into one robosuite ``demo.hdf5``.
+
+    Like robosuite's ``gather_demonstrations_as_hdf5``, it keeps successful episodes only and drops the
+    last state (recorded after the last action). Unlike it, episodes keep recording order, and
+    ``seeds`` (one per episode folder, in that order) are stored as each demo's ``attrs['seed']``.
+    """
+    import robosuite
+
+    raw_dir = Path(raw_dir)
+    # the wrapper names folders ep_<seconds>_<fraction> from time.time(): sort by that time
+    eps = sorted((p for p in raw_dir.iterdir() if p.is_dir() and p.name.startswith("ep_")),
+                 key=lambda p: float(".".join(p.name.split("_")[1:3])))
+    if seeds is not None and len(seeds) != len(eps):
+        raise ValueError(f"{raw_dir}: {len(eps)} episode folders but {len(seeds)} seeds")
+    with atomic_output(out_path, overwrite=overwrite) as tmp:
+        with h5py.File(tmp, "w") as f:
+            grp = f.create_group("data")
+            n = 0
+            env_name = None
+            for i, ep in enumerate(eps):
+                states, actions, success = [], [], False
+                for part in sorted(ep.glob("state_*.npz")):
+                    d = np.load(part, allow_pickle=True)
+                    env_name = str(d["env"])
+                    states.extend(d["states"])
+                    actions.extend(a["actions"] for a in d["action_infos"])
+                    success = success or bool(d["successful"])
+                if not states or not success:
+                    continue
+                del states[-1]
+                if len(states) != len(actions):
+                    raise DatasetError(f"{ep}: {len(states)} states but {len(actions)} actions")
+                n += 1
+                g = grp.create_group(f"demo_{n}")
+                g.attrs["model_file"] = (ep / "model.xml").read_text()
+                if seeds is not None:
+                    g.attrs["seed"] = int(seeds[i])
+                g.create_dataset("states", data=np.asarray(states))
+                g.create_dataset("actions", data=np.asarray(actions))
+            if n == 0:
+                raise DatasetError(f"{raw_dir}: no successful episodes to gather")
+            now = datetime.datetime.now()
+            grp.attrs["date"] = f"{now.month}-{now.day}-{now.year}"
+            grp.attrs["time"] = f"{now.hour}:{now.minute}:{now.second}"
+            grp.attrs["repository_version"] = robosuite.__version__
+            grp.attrs["env"] = env_name
+            grp.attrs["env_info"] = json.dumps(env_info)
+    return Path(out_path)
+
+
+def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_start: int = 0,
+                 robot: str = "Panda", max_steps: int | None = None, max_attempts: int | None = None,
+                 overwrite: bool = False, progress: bool = True) -> dict:
+    """Record ``n_demos`` successful scripted demos of ``task`` into a robosuite ``demo.hdf5``.
+
+    Episode ``seed_start + i`` is attempt ``i``; a failed attempt is skipped (robosuite keeps only
+    successes), so the file records each demo's seed in ``attrs['seed']``.
+    Returns {"path", "seeds", "attempts", "successes", "steps"}.
+    """
+    from robosuite import load_composite_controller_config
+    from robosuite.wrappers import DataCollectionWrapper
+    from tqdm.auto import tqdm
+
+    from ..sim.envs import make_env
+    from ..sim.experts import make_expert, run_episode
+
+    if n_demos < 1:
+        raise ValueError(f"n_demos must be >= 1, got {n_demos}")
+    max_steps = max_steps or {"Lift": 150, "Stack": 300}.get(task, 300)
+    max_attempts = max_attempts or 2 * n_demos + 10
+    controller = load_composite_controller_config(robot=robot)
+    env_info = {"env_name": task, "robots": robot, "controller_configs": controller, "control_freq": 20}
+    env = make_env(task, robot=robot, controller_configs=controller, control_freq=20)
+    raw = Path(tempfile.mkdtemp(prefix="dp_lab_raw_"))
+    tried, seeds, lengths = [], [], []
+    bar = tqdm(total=n_demos, desc=f"collect {task}", disable=not progress)
+    try:
+        # The wrapper reloads the model from its own XML on every reset (that XML is the demo's
+        # model_file), records states and actions on every step, and flushes an episode on the next reset.
+        wrapped = DataCollectionWrapper(env, str(raw))
+        while len(seeds) < n_demos and len(tried) < max_attempts:
+            seed = seed_start + len(tried)
+            tried.append(seed)
+            ep = run_episode(wrapped, make_expert(task), seed, max_steps=max_steps)
+            if ep["success"]:
+                seeds.append(seed)
+                lengths.append(ep["steps"])
+                bar.update(1)
+        wrapped.close()  # flushes the last episode
+        bar.close()
+        if len(seeds) < n_demos:
+            raise RuntimeError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} attempts")
+        path = gather_demos(raw, out_path, env_info, seeds=tried, overwrite=overwrite)
+    finally:
+        env.close()
+        shutil.rmtree(raw, ignore_errors=True)
+    return {"path": path, "seeds": seeds, "attempts": len(tried), "successes": len(seeds),
+            "steps": lengths}
+
+
+# ------------------------------------------------------------------------------------------------
+# 2. convert
+# ------------------------------------------------------------------------------------------------
+
+def convert(dataset: str | os.PathLike, val_ratio: float = 0.1, seed: int = 0) -> Path:
+    """robomimic's ``convert_robosuite``: add env_args, num_samples, total and mask/{train,valid}.
+
+    Works on a copy that replaces the original only when complete.
+    """
+    dataset = Path(dataset)
+    with _open(dataset) as f:
+        keys = check_demos(f)
+        if "env_args" not in f["data"].attrs and "env_info" not in f["data"].attrs:
+            raise DatasetError(f"{dataset}: data has neither 'env_info' (robosuite) nor 'env_args' "
+                               "(robomimic) attributes; can't tell which env recorded it")
+    with atomic_output(dataset, overwrite=True) as tmp:
+        shutil.copyfile(dataset, tmp)
+        with h5py.File(tmp, "a") as f:
+            data = f["data"]
+            if "env_info" in data.attrs:
+                meta = {"type": ROBOSUITE_ENV_TYPE, "env_name": str(data.attrs["env"]),
+                        "env_version": str(data.attrs.get("repository_version", "")),
+                        "env_kwargs": json.loads(data.attrs["env_info"])}
+                data.attrs["env_args"] = json.dumps(meta, indent=4)
+            total = 0
+            for k in keys:
+                n = int(data[k]["actions"].shape[0])
+                data[k].attrs["num_samples"] = n
+                total += n
+            data.attrs["total"] = total
+            rng = np.random.default_rng(seed)
+            n_val = max(1, int(round(val_ratio * len(keys)))) if len(keys) > 1 else 0
+            val = set(rng.choice(len(keys), n_val, replace=False).tolist()) if n_val else set()
+            if "mask" in f:
+                del f["mask"]
+            f.create_dataset("mask/train", data=np.array([k for i, k in enumerate(keys) if i not in val], dtype="S"))
+            f.create_dataset("mask/valid", data=np.array([k for i, k in enumerate(keys) if i in val], dtype="S"))
+    return dataset
+
+
+# ------------------------------------------------------------------------------------------------
+# 3. states-to-obs
+# ------------------------------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, width: int):
+    from ..sim.envs import make_env
+
+    kwargs = dict(env_args.get("env_kwargs", {}))
+    task = kwargs.pop("env_name", None) or env_args["env_name"]
+    robot = kwargs.pop("robots", "Panda")
+    if isinstance(robot, (list, tuple)):
+        robot = robot[0] if len(robot) == 1 else list(robot)
+    for k in ("has_renderer", "has_offscreen_renderer", "use_camera_obs", "camera_names", "camera_heights",
+              "camera_widths", "camera_depths", "hard_reset", "ignore_done", "reward_shaping", "render_camera"):
+        kwargs.pop(k, None)
+    return make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=height,
+                    camera_heights=height, camera_widths=width, **kwargs)
+
+
+def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int) -> None:
+    _WORKER["env"] = _env_from_args(env_args, camera_names, height, width)
+    _WORKER["cams"] = tuple(camera_names)
+
+
+def _observe(env, cams: Sequence[str]) -> dict:
+    obs = env._get_observations(force_update=True)
+    out = {}
+    for k, v in obs.items():
+        if k.endswith("-state"):      # robosuite's concatenations; the parts are stored
+            continue
+        if k.endswith("_image"):
+            v = v[::-1]                # robosuite renders OpenGL-style, bottom row first
+        out[k] = np.array(v)
+    if "object-state" in obs:
+        out["object"] = np.array(obs["object-state"])  # robomimic's name for it
+    return out
+
+
+def _render_demo(job: tuple) -> dict:
+    """In a worker: every observation of one demo. job = (name, model_file, states, actions, done_mode)."""
+    from ..sim.envs import reset_from_xml
+
+    name, model_file, states, actions, done_mode = job
+    env, cams = _WORKER["env"], _WORKER["cams"]
+    reset_from_xml(env, model_file)
+    frames, rewards, success = [], [], []
+    for t in range(len(states) + 1):
+        if t < len(states):
+            env.sim.set_state_from_flattened(states[t])
+            env.sim.forward()
+        else:                          # the state after the last action: play it
+            env.sim.set_state_from_flattened(states[-1])
+            env.sim.forward()
+            env.step(actions[-1])
+        frames.append(_observe(env, cams))
+        if t > 0:
+            rewards.append(float(env.reward()))
+            success.append(bool(env._check_success()))
+    T = len(states)
+    dones = np.zeros(T, dtype=np.int64)
+    if done_mode in (1, 2):
+        dones[-1] = 1
+    if done_mode in (0, 2):
+        dones |= np.array(success, dtype=np.int64)
+    keys = frames[0].keys()
+    stacked = {k: np.stack([fr[k] for fr in frames]) for k in keys}
+    return {"name": name, "obs": {k: v[:-1] for k, v in stacked.items()},
+            "next_obs": {k: v[1:] for k, v in stacked.items()},
+            "rewards": np.array(rewards, dtype=np.float64), "dones": dones}
+
+
+def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int) -> Iterator[dict]:
+    if workers <= 1:
+        _worker_init(env_args, cams, h, w)
+        try:
+            for job in jobs:
+                yield _render_demo(job)
+        finally:
+            _WORKER.pop("env").close()
+        return
+    ctx = multiprocessing.get_context("spawn")  # fresh processes: no GL context crosses a fork
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                                                initargs=(env_args, cams, h, w)) as pool:
+        pending = []
+        try:
+            for job in jobs:
+                pending.append(pool.submit(_render_demo, job))
+                while len(pending) > 2 * workers:  # bounded look-ahead keeps memory flat
+                    yield pending.pop(0).result()
+            while pending:
+                yield pending.pop(0).result()
+        except BaseException:
+            for p in pending:
+                p.cancel()
+            raise
+
+
+def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", done_mode: int = 2,
+                  camera_names: Sequence[str] = DEFAULT_CAMERAS, camera_height: int = 84, camera_width: int = 84,
+                  workers: int | None = None, n_demos: int | None = None, exclude_next_obs: bool = False,
+                  overwrite: bool = False, progress: bool = True) -> Path:
+    """Render every demo's states into observations; write a robomimic-layout hdf5 beside ``dataset``.
+
+    ``output_name`` is a file name (placed in the dataset's folder) or a path. ``workers`` defaults to
+    the number of CPUs (each renders whole demos). ``exclude_next_obs`` halves the file, as robomimic's
+    ``--exclude-next-obs`` does (the replay buffer does not need it). Returns the output path.
+    """
+    from tqdm.auto import tqdm
+
+    if done_mode not in (0, 1, 2):
+        raise ValueError(f"done_mode must be 0, 1 or 2, got {done_mode}")
+    dataset = Path(dataset)
+    out = Path(output_name)
+    if out.parent == Path("."):
+        out = dataset.parent / out
+    if out.resolve() == dataset.resolve():
+        raise ValueError(f"--output-name {output_name} would overwrite the input dataset")
+    camera_names = tuple(camera_names)
+    workers = workers or os.cpu_count() or 1
+    with _open(dataset) as src:
+        keys = check_demos(src)[:n_demos]
+        env_args = read_env_args(src)
+        _check_cameras(env_args, camera_names, src["data"][keys[0]].attrs["model_file"], dataset)
+        env_args_out = json.loads(json.dumps(env_args))
+        env_args_out.setdefault("env_kwargs", {}).update(
+            has_offscreen_renderer=bool(camera_names), use_camera_obs=bool(camera_names),
+            camera_names=list(camera_names), camera_heights=camera_height, camera_widths=camera_width)
+
+        def jobs():
+            for k in keys:
+                g = src["data"][k]
+                yield (k, g.attrs["model_file"], g["states"][()], g["actions"][()], done_mode)
+
+        with atomic_output(out, overwrite=overwrite) as tmp, h5py.File(tmp, "w") as dst:
+            data = dst.create_group("data")
+            total = 0
+            bar = tqdm(total=sum(src["data"][k]["actions"].shape[0] for k in keys), unit="step",
+                       desc="states-to-obs", disable=not progress)
+            for res in _render_jobs(jobs(), env_args, camera_names, camera_height, camera_width, workers):
+                g_src = src["data"][res["name"]]
+                g = data.create_group(res["name"])
+                g.attrs["model_file"] = g_src.attrs["model_file"]
+                for a in g_src.attrs:
+                    if a not in ("model_file", "num_samples"):
+                        g.attrs[a] = g_src.attrs[a]
+                n = g_src["actions"].shape[0]
+                g.attrs["num_samples"] = n
+                total += n
+                g.create_dataset("actions", data=g_src["actions"][()])
+                g.create_dataset("states", data=g_src["states"][()])
+                g.create_dataset("rewards", data=res["rewards"])
+                g.create_dataset("dones", data=res["dones"])
+                for part in ("obs",) if exclude_next_obs else ("obs", "next_obs"):
+                    for k, v in res[part].items():
+                        if v.ndim == 4:  # images: a chunk per frame, light gzip
+                            g.create_dataset(f"{part}/{k}", data=v, chunks=(1,) + v.shape[1:],
+                                             compression="gzip", compression_opts=1)
+                        else:
+                            g.create_dataset(f"{part}/{k}", data=v)
+                bar.update(n)
+            bar.close()
+            data.attrs["total"] = total
+            data.attrs["env_args"] = json.dumps(env_args_out, indent=4)
+            if "mask" in src:
+                for k in src["mask"]:
+                    names = [n for n in src["mask"][k][()] if n.decode() in keys]
+                    dst.create_dataset(f"mask/{k}", data=np.array(names, dtype="S"))
+    return out
+
+
+def _check_cameras(env_args: dict, camera_names: Sequence[str], model_xml: str, dataset: Path) -> None:
+    """Fail before any rendering if a camera is not in the demo's model."""
+    cams = set(re.findall(r"<camera[^>]*\bname=\"([^\"]+)\"", model_xml))
+    bad = [c for c in camera_names if c not in cams]
+    if bad:
+        raise DatasetError(f"{dataset}: unknown camera {bad[0]!r}; the {env_args.get('env_name')} model has "
+                           f"cameras {sorted(cams)}")
+
+
+# ------------------------------------------------------------------------------------------------
+# 4. to-zarr
+# ------------------------------------------------------------------------------------------------
+
+def hdf5_to_zarr(dataset: str | os.PathLike, out: str | os.PathLike, obs_keys: Sequence[str] | None = None,
+                 zarr_format: int = 2, overwrite: bool = False):
+    """Copy a robomimic-style image hdf5 into a zarr replay buffer, one episode at a time.
+
+    Keys become ``data/action`` and ``data/<obs key>``; the episodes keep the file's numeric demo
+    order. The root attrs keep ``env_args``, the source file, the demo names and the validation
+    episodes (``val_episodes``, indices into the buffer, from ``mask/valid``).
+    Returns the opened :class:`~dp_lab.data.replay_buffer.ReplayBuffer`.
+    """
+    from .replay_buffer import ReplayBuffer
+
+    dataset = Path(dataset)
+    with _open(dataset) as f:
+        names = check_demos(f, need_obs=obs_keys or ())
+        if "obs" not in f["data"][names[0]]:
+            raise DatasetError(f"{dataset}: data/{names[0]} has no obs group; run states-to-obs on it first")
+        env_args = f["data"].attrs.get("env_args", "{}")
+        valid = {n.decode() for n in f["mask/valid"][()]} if "mask/valid" in f else set()
+    attrs = {"env_args": str(env_args), "source": str(dataset.resolve()), "demos": names,
+             "val_episodes": [i for i, n in enumerate(names) if n in valid]}
+    episodes = (ep for _, ep in iter_demos(dataset, obs_keys))
+    return ReplayBuffer.write(out, episodes, zarr_format=zarr_format, attrs=attrs, overwrite=overwrite)
