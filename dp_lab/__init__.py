@@ -5,20 +5,36 @@ The data path, top to bottom (see the README for the picture)::
     robosuite demo.hdf5 -> image hdf5 (robomimic layout) -> zarr replay buffer -> SequenceSampler
     -> normalizer -> obs encoder -> ConditionalUnet1D + DDPM/DDIM -> trainer (EMA) -> rollouts, video
 
-This package's core (schedulers, network, EMA, normalizer, diffusion) works on tensors and imports
-no simulator; the robosuite parts live under ``dp_lab.sim`` and ``dp_lab.data``.
+The core (schedulers, network, EMA, normalizer, diffusion) works on tensors and imports no
+simulator; the robosuite parts live under ``dp_lab.sim`` and ``dp_lab.data``. Names below load on
+first use, so ``python -m dp_lab states-to-obs`` and its workers don't pay for importing torch.
 """
 
-from .config import Config, HorizonConfig, SchedulerConfig, TrainConfig, UnetConfig, get_preset
-from .diffusion import ConditionalDiffusion
-from .ema import EMA
-from .nets.unet1d import ConditionalUnet1D
-from .normalize import MinMaxNormalizer
+from __future__ import annotations
+
+import importlib
+
 from .runtime import FAST
-from .schedulers import DDIMScheduler, DDPMScheduler
 
 __version__ = "0.1.0"
 
-__all__ = ["Config", "HorizonConfig", "SchedulerConfig", "TrainConfig", "UnetConfig", "get_preset",
-           "ConditionalDiffusion", "EMA", "ConditionalUnet1D", "MinMaxNormalizer", "DDIMScheduler",
-           "DDPMScheduler", "FAST", "__version__"]
+_LAZY = {
+    "Config": "config", "HorizonConfig": "config", "SchedulerConfig": "config", "TrainConfig": "config",
+    "UnetConfig": "config", "get_preset": "config",
+    "ConditionalDiffusion": "diffusion", "EMA": "ema", "ConditionalUnet1D": "nets.unet1d",
+    "MinMaxNormalizer": "normalize", "DDIMScheduler": "schedulers", "DDPMScheduler": "schedulers",
+}
+
+__all__ = sorted(_LAZY) + ["FAST", "__version__"]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'dp_lab' has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__

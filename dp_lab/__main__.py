@@ -42,7 +42,8 @@ def cmd_states_to_obs(a: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     out = states_to_obs(a.dataset, a.output_name, done_mode=a.done_mode, camera_names=a.camera_names,
                         camera_height=a.camera_height, camera_width=a.camera_width, workers=a.workers,
-                        n_demos=a.n, exclude_next_obs=a.exclude_next_obs, overwrite=a.overwrite)
+                        n_demos=a.n, exclude_next_obs=a.exclude_next_obs, fast_render=not a.default_render,
+                        overwrite=a.overwrite)
     import h5py
     with h5py.File(out) as f:
         total = int(f["data"].attrs["total"])
@@ -103,6 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--camera-width", "--camera_width", type=int, default=84)
     c.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
     c.add_argument("--n", type=int, default=None, help="only the first n demos")
+    c.add_argument("--default-render", action="store_true",
+                   help="keep robosuite's shadows, reflections and multisampling (slower)")
     c.add_argument("--exclude-next-obs", "--exclude_next_obs", action="store_true",
                    help="skip next_obs (halves the file; training does not use it)")
     c.add_argument("--overwrite", action="store_true")

@@ -40,7 +40,9 @@ A demo recorded by hand with robosuite's keyboard teleop goes through unchanged:
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import datetime
+import io
 import json
 import multiprocessing
 import os
@@ -229,7 +231,8 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
         while len(seeds) < n_demos and len(tried) < max_attempts:
             seed = seed_start + len(tried)
             tried.append(seed)
-            ep = run_episode(wrapped, make_expert(task), seed, max_steps=max_steps)
+            with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
+                ep = run_episode(wrapped, make_expert(task), seed, max_steps=max_steps)
             if ep["success"]:
                 seeds.append(seed)
                 lengths.append(ep["steps"])
@@ -293,7 +296,7 @@ def convert(dataset: str | os.PathLike, val_ratio: float = 0.1, seed: int = 0) -
 _WORKER: dict = {}
 
 
-def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, width: int):
+def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool = True):
     from ..sim.envs import make_env
 
     kwargs = dict(env_args.get("env_kwargs", {}))
@@ -305,11 +308,11 @@ def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, wid
               "camera_widths", "camera_depths", "hard_reset", "ignore_done", "reward_shaping", "render_camera"):
         kwargs.pop(k, None)
     return make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=height,
-                    camera_heights=height, camera_widths=width, **kwargs)
+                    camera_heights=height, camera_widths=width, fast_render=fast_render, **kwargs)
 
 
-def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int) -> None:
-    _WORKER["env"] = _env_from_args(env_args, camera_names, height, width)
+def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool) -> None:
+    _WORKER["env"] = _env_from_args(env_args, camera_names, height, width, fast_render)
     _WORKER["cams"] = tuple(camera_names)
 
 
@@ -333,7 +336,11 @@ def _render_demo(job: tuple) -> dict:
 
     name, model_file, states, actions, done_mode = job
     env, cams = _WORKER["env"], _WORKER["cams"]
-    reset_from_xml(env, model_file)
+    # Reload the demo's own model (Lift's cube size lives in it), unless this worker has it loaded
+    # already: demos recorded by one env share one XML, and a reload costs about a second.
+    if _WORKER.get("xml") != model_file:
+        reset_from_xml(env, model_file)
+        _WORKER["xml"] = model_file
     frames, rewards, success = [], [], []
     for t in range(len(states) + 1):
         if t < len(states):
@@ -360,9 +367,9 @@ def _render_demo(job: tuple) -> dict:
             "rewards": np.array(rewards, dtype=np.float64), "dones": dones}
 
 
-def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int) -> Iterator[dict]:
+def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int, fast_render: bool) -> Iterator[dict]:
     if workers <= 1:
-        _worker_init(env_args, cams, h, w)
+        _worker_init(env_args, cams, h, w, fast_render)
         try:
             for job in jobs:
                 yield _render_demo(job)
@@ -371,7 +378,7 @@ def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int) -> I
         return
     ctx = multiprocessing.get_context("spawn")  # fresh processes: no GL context crosses a fork
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                                                initargs=(env_args, cams, h, w)) as pool:
+                                                initargs=(env_args, cams, h, w, fast_render)) as pool:
         pending = []
         try:
             for job in jobs:
@@ -389,12 +396,13 @@ def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int) -> I
 def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", done_mode: int = 2,
                   camera_names: Sequence[str] = DEFAULT_CAMERAS, camera_height: int = 84, camera_width: int = 84,
                   workers: int | None = None, n_demos: int | None = None, exclude_next_obs: bool = False,
-                  overwrite: bool = False, progress: bool = True) -> Path:
+                  fast_render: bool = True, overwrite: bool = False, progress: bool = True) -> Path:
     """Render every demo's states into observations; write a robomimic-layout hdf5 beside ``dataset``.
 
     ``output_name`` is a file name (placed in the dataset's folder) or a path. ``workers`` defaults to
     the number of CPUs (each renders whole demos). ``exclude_next_obs`` halves the file, as robomimic's
-    ``--exclude-next-obs`` does (the replay buffer does not need it). Returns the output path.
+    ``--exclude-next-obs`` does (the replay buffer does not need it). ``fast_render=False`` keeps
+    robosuite's default shadows, reflections and multisampling. Returns the output path.
     """
     from tqdm.auto import tqdm
 
@@ -407,9 +415,9 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
     if out.resolve() == dataset.resolve():
         raise ValueError(f"--output-name {output_name} would overwrite the input dataset")
     camera_names = tuple(camera_names)
-    workers = workers or os.cpu_count() or 1
     with _open(dataset) as src:
         keys = check_demos(src)[:n_demos]
+        workers = min(workers or os.cpu_count() or 1, len(keys))
         env_args = read_env_args(src)
         _check_cameras(env_args, camera_names, src["data"][keys[0]].attrs["model_file"], dataset)
         env_args_out = json.loads(json.dumps(env_args))
@@ -427,7 +435,8 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
             total = 0
             bar = tqdm(total=sum(src["data"][k]["actions"].shape[0] for k in keys), unit="step",
                        desc="states-to-obs", disable=not progress)
-            for res in _render_jobs(jobs(), env_args, camera_names, camera_height, camera_width, workers):
+            for res in _render_jobs(jobs(), env_args, camera_names, camera_height, camera_width, workers,
+                                    fast_render):
                 g_src = src["data"][res["name"]]
                 g = data.create_group(res["name"])
                 g.attrs["model_file"] = g_src.attrs["model_file"]

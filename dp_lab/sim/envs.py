@@ -40,7 +40,7 @@ import numpy as np
 
 __all__ = ["TRAIN_SEEDS_START", "EVAL_SEEDS_START", "train_seed", "eval_seed", "version_problem",
            "check_versions", "configure_gl", "make_env", "apply_render_settings", "reset_seeded",
-           "reset_from_xml", "camera_names_of"]
+           "reset_from_xml", "without_multisampling", "camera_names_of"]
 
 TRAIN_SEEDS_START = 0
 EVAL_SEEDS_START = 1_000_000
@@ -353,9 +353,32 @@ def reset_seeded(env, seed: int) -> dict:
     return obs
 
 
+def without_multisampling(xml_string: str) -> str:
+    """The MJCF with ``<visual><quality offsamples="0"/></visual>`` set.
+
+    MuJoCo reads offsamples when the render context is made. With it set in the XML, the context that
+    a reload makes is already single-sampled and :func:`apply_render_settings` need not remake it
+    (making one takes about 0.6 s under Mesa's software renderer).
+    """
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml_string)
+    visual = root.find("visual")
+    if visual is None:
+        visual = ET.Element("visual")
+        root.insert(0, visual)
+    quality = visual.find("quality")
+    if quality is None:
+        quality = ET.SubElement(visual, "quality")
+    quality.set("offsamples", "0")
+    return ET.tostring(root, encoding="unicode")
+
+
 def reset_from_xml(env, xml_string: str) -> dict:
     """``env.reset_from_xml_string`` (which rebuilds the sim and render context), then re-apply render
     settings; returns fresh observations (robosuite's own call returns None)."""
+    if getattr(env, "_dp_lab_fast_render", False) and env.has_offscreen_renderer:
+        xml_string = without_multisampling(xml_string)
     env.reset_from_xml_string(xml_string)
     if getattr(env, "_dp_lab_fast_render", False):
         apply_render_settings(env)
