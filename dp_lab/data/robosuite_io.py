@@ -312,7 +312,8 @@ def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, wid
 
 
 def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool) -> None:
-    _WORKER["env"] = _env_from_args(env_args, camera_names, height, width, fast_render)
+    _WORKER["env"] = env = _env_from_args(env_args, camera_names, height, width, fast_render)
+    _WORKER["xml"] = env.sim.model.get_xml()  # demos recorded by dp_lab's collect match it: no reload
     _WORKER["cams"] = tuple(camera_names)
 
 
@@ -400,7 +401,8 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
     """Render every demo's states into observations; write a robomimic-layout hdf5 beside ``dataset``.
 
     ``output_name`` is a file name (placed in the dataset's folder) or a path. ``workers`` defaults to
-    the number of CPUs (each renders whole demos). ``exclude_next_obs`` halves the file, as robomimic's
+    one process per CPU (each renders whole demos), or fewer for small files, where starting a
+    worker would cost more than it saves. ``exclude_next_obs`` halves the file, as robomimic's
     ``--exclude-next-obs`` does (the replay buffer does not need it). ``fast_render=False`` keeps
     robosuite's default shadows, reflections and multisampling. Returns the output path.
     """
@@ -417,7 +419,9 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
     camera_names = tuple(camera_names)
     with _open(dataset) as src:
         keys = check_demos(src)[:n_demos]
-        workers = min(workers or os.cpu_count() or 1, len(keys))
+        n_steps = sum(src["data"][k]["actions"].shape[0] for k in keys)
+        if workers is None:  # a worker starts in ~4 s (imports, env, GL context): small files use one
+            workers = min(os.cpu_count() or 1, len(keys), max(1, n_steps // 400))
         env_args = read_env_args(src)
         _check_cameras(env_args, camera_names, src["data"][keys[0]].attrs["model_file"], dataset)
         env_args_out = json.loads(json.dumps(env_args))
@@ -433,7 +437,7 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
         with atomic_output(out, overwrite=overwrite) as tmp, h5py.File(tmp, "w") as dst:
             data = dst.create_group("data")
             total = 0
-            bar = tqdm(total=sum(src["data"][k]["actions"].shape[0] for k in keys), unit="step",
+            bar = tqdm(total=n_steps, unit="step",
                        desc="states-to-obs", disable=not progress)
             for res in _render_jobs(jobs(), env_args, camera_names, camera_height, camera_width, workers,
                                     fast_render):

@@ -1,0 +1,38 @@
+"""The small Lift sample in data/: it matches its record, reads cleanly, and can be regenerated."""
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from dp_lab.data import robosuite_io as rio
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample"
+
+
+def test_sample_matches_its_record_and_is_small():
+    rec = json.loads((SAMPLE / "record.json").read_text())
+    for name, size in rec["bytes"].items():
+        assert (SAMPLE / name).stat().st_size == size
+        assert size < 6 * 2**20
+    with h5py.File(SAMPLE / "image.hdf5") as f:
+        keys = rio.check_demos(f, need_obs=["agentview_image", "robot0_eye_in_hand_image", "robot0_eef_pos"])
+        assert keys == rec["demos"]
+        assert [int(f["data"][k].attrs["seed"]) for k in keys] == rec["seeds"]
+        assert [int(f["data"][k].attrs["num_samples"]) for k in keys] == rec["steps"]
+        assert f["data/demo_1/obs/agentview_image"].shape[1:] == (84, 84, 3)
+
+
+def test_sample_goes_to_zarr(tmp_path):
+    buf = rio.hdf5_to_zarr(SAMPLE / "image.hdf5", tmp_path / "lift.zarr")
+    rec = json.loads((SAMPLE / "record.json").read_text())
+    assert buf.n_episodes == len(rec["demos"]) and buf.n_steps == sum(rec["steps"])
+
+
+def test_demo_seed_0_regenerates_exactly(tmp_path):
+    """Seeds mean something: recording seed 0 again gives the shipped demo_1, action for action."""
+    out = rio.record_demos("Lift", 1, tmp_path / "demo.hdf5", seed_start=0, progress=False)
+    with h5py.File(out["path"]) as new, h5py.File(SAMPLE / "demo.hdf5") as old:
+        np.testing.assert_allclose(new["data/demo_1/actions"][()], old["data/demo_1/actions"][()], atol=1e-9)
+        np.testing.assert_allclose(new["data/demo_1/states"][()], old["data/demo_1/states"][()], atol=1e-6)
