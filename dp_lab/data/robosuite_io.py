@@ -314,29 +314,14 @@ def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, wid
 def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool) -> None:
     _WORKER["env"] = env = _env_from_args(env_args, camera_names, height, width, fast_render)
     _WORKER["xml"] = env.sim.model.get_xml()  # demos recorded by dp_lab's collect match it: no reload
-    _WORKER["cams"] = tuple(camera_names)
-
-
-def _observe(env, cams: Sequence[str]) -> dict:
-    obs = env._get_observations(force_update=True)
-    out = {}
-    for k, v in obs.items():
-        if k.endswith("-state"):      # robosuite's concatenations; the parts are stored
-            continue
-        if k.endswith("_image"):
-            v = v[::-1]                # robosuite renders OpenGL-style, bottom row first
-        out[k] = np.array(v)
-    if "object-state" in obs:
-        out["object"] = np.array(obs["object-state"])  # robomimic's name for it
-    return out
 
 
 def _render_demo(job: tuple) -> dict:
     """In a worker: every observation of one demo. job = (name, model_file, states, actions, done_mode)."""
-    from ..sim.envs import reset_from_xml
+    from ..sim.envs import format_obs, reset_from_xml
 
     name, model_file, states, actions, done_mode = job
-    env, cams = _WORKER["env"], _WORKER["cams"]
+    env = _WORKER["env"]
     # Reload the demo's own model (Lift's cube size lives in it), unless this worker has it loaded
     # already: demos recorded by one env share one XML, and a reload costs about a second.
     if _WORKER.get("xml") != model_file:
@@ -351,7 +336,7 @@ def _render_demo(job: tuple) -> dict:
             env.sim.set_state_from_flattened(states[-1])
             env.sim.forward()
             env.step(actions[-1])
-        frames.append(_observe(env, cams))
+        frames.append(format_obs(env._get_observations(force_update=True)))
         if t > 0:
             rewards.append(float(env.reward()))
             success.append(bool(env._check_success()))

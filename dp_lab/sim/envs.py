@@ -40,7 +40,7 @@ import numpy as np
 
 __all__ = ["TRAIN_SEEDS_START", "EVAL_SEEDS_START", "train_seed", "eval_seed", "version_problem",
            "check_versions", "configure_gl", "make_env", "apply_render_settings", "reset_seeded",
-           "reset_from_xml", "without_multisampling", "camera_names_of"]
+           "reset_from_xml", "without_multisampling", "camera_names_of", "format_obs"]
 
 TRAIN_SEEDS_START = 0
 EVAL_SEEDS_START = 1_000_000
@@ -383,3 +383,27 @@ def reset_from_xml(env, xml_string: str) -> dict:
     if getattr(env, "_dp_lab_fast_render", False):
         apply_render_settings(env)
     return env._get_observations(force_update=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Observations
+# ---------------------------------------------------------------------------------------------------
+
+def format_obs(raw: dict) -> dict[str, np.ndarray]:
+    """robosuite's observation dict as the course stores it (datasets) and feeds it (rollouts).
+
+    * ``<camera>_image`` (H, W, 3) uint8, flipped upright (robosuite renders OpenGL-style, bottom row first);
+    * robosuite's concatenations (``*-state``) dropped, their parts kept; ``object-state`` also as
+      ``object``, robomimic's name for it;
+    * everything else as it is.
+
+    One function for both paths, so a policy sees at evaluation exactly what it trained on.
+    """
+    out = {}
+    for k, v in raw.items():
+        if k.endswith("-state"):
+            continue
+        out[k] = np.array(v[::-1]) if k.endswith("_image") else np.array(v)
+    if "object-state" in raw:
+        out["object"] = np.array(raw["object-state"])
+    return out
