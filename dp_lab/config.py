@@ -5,7 +5,9 @@ A run is described by one :class:`Config` made of four parts:
 * :class:`UnetConfig`      the ConditionalUnet1D's size;
 * :class:`SchedulerConfig` the noise schedule and how to sample at evaluation;
 * :class:`HorizonConfig`   T_o, T_p, T_a (see the timeline below);
-* :class:`TrainConfig`     the optimiser, EMA and loop settings.
+* :class:`TrainConfig`     the optimiser, EMA and loop settings;
+* :class:`ObsConfig`       which observations the policy sees, and its image encoder;
+* :class:`DataConfig`      the task and how the dataset is split and loaded.
 
 Every field has a one-line meaning, every part validates itself in ``__post_init__`` and raises a
 ``ValueError`` that names the field. ``Config.to_dict()`` gives plain data (what checkpoints
@@ -28,7 +30,7 @@ from typing import Any
 
 from .schedulers import BETA_SCHEDULES, PREDICTION_TYPES
 
-__all__ = ["UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig", "Config",
+__all__ = ["UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig", "ObsConfig", "DataConfig", "Config",
            "PRESETS", "get_preset", "replace"]
 
 
@@ -110,16 +112,55 @@ class TrainConfig:
     ema_max_decay: float = 0.9999      # EMA decay cap
     val_every: int = 100               # steps between validation losses
     sample_every: int = 250            # steps between sampled-action MSE on a fixed training batch
+    checkpoint_every: int = 500        # steps between checkpoints (and one at the end)
     seed: int = 0                      # seeds torch, numpy and the data order
 
     def __post_init__(self):
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
-        for name in ("batch_size", "num_steps", "grad_accum", "val_every", "sample_every"):
+        for name in ("batch_size", "num_steps", "grad_accum", "val_every", "sample_every", "checkpoint_every"):
             _require(getattr(self, name) >= 1, f"TrainConfig.{name}", "must be >= 1")
         _require(self.lr > 0, "TrainConfig.lr", "must be positive")
         _require(self.warmup_steps >= 0, "TrainConfig.warmup_steps", "must be >= 0")
         _require(0 < self.ema_power, "TrainConfig.ema_power", "must be positive")
         _require(0 <= self.ema_max_decay < 1, "TrainConfig.ema_max_decay", "must be in [0, 1)")
+
+
+LIFT_LOWDIM = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+PROPRIO = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+CAMERAS = ("agentview_image", "robot0_eye_in_hand_image")
+
+
+@dataclass(frozen=True)
+class ObsConfig:
+    lowdim_keys: tuple[str, ...] = LIFT_LOWDIM  # low-dim obs keys, normalised and concatenated
+    image_keys: tuple[str, ...] = ()            # camera keys (<camera>_image), one encoder each
+    crop_size: int = 76                          # random crop in training, centre crop at evaluation
+    image_channels: tuple[int, ...] = (16, 32, 64)  # encoder stem/stage channels
+    num_keypoints: int = 32                      # spatial-softmax keypoints per camera
+    image_feature_dim: int = 64                  # features per camera
+
+    def __post_init__(self):
+        for name in ("lowdim_keys", "image_keys", "image_channels"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        _require(bool(self.lowdim_keys or self.image_keys), "ObsConfig", "needs at least one obs key")
+        for k in self.image_keys:
+            _require(k.endswith("_image"), "ObsConfig.image_keys", f"{k!r} is not a <camera>_image key")
+        _require(self.crop_size > 0, "ObsConfig.crop_size", "must be positive")
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return self.lowdim_keys + self.image_keys
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    task: str = "Lift"           # robosuite task the data and evaluation use
+    val_ratio: float = 0.1       # share of episodes held out for val_loss (when the dataset has no mask)
+    num_workers: int = 0         # DataLoader worker processes (spawned; zarr does not survive fork)
+
+    def __post_init__(self):
+        _require(0 <= self.val_ratio < 1, "DataConfig.val_ratio", "must be in [0, 1)")
+        _require(self.num_workers >= 0, "DataConfig.num_workers", "must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -128,6 +169,8 @@ class Config:
     scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    data: DataConfig = field(default_factory=DataConfig)
     name: str = "custom"               # the preset it came from, for records
 
     def to_dict(self) -> dict[str, Any]:
@@ -142,7 +185,8 @@ class Config:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Config":
-        parts = {"unet": UnetConfig, "scheduler": SchedulerConfig, "horizon": HorizonConfig, "train": TrainConfig}
+        parts = {"unet": UnetConfig, "scheduler": SchedulerConfig, "horizon": HorizonConfig, "train": TrainConfig,
+                 "obs": ObsConfig, "data": DataConfig}
         kwargs = {}
         for key, value in d.items():
             if key in parts:
@@ -159,8 +203,12 @@ class Config:
 
 
 PRESETS: dict[str, Config] = {
-    # The course's default: trains in minutes on a 2-core CPU.
+    # The course's default: a low-dim Lift policy that trains in minutes on a 2-core CPU.
     "cpu": Config(name="cpu"),
+    "lift_lowdim": Config(name="lift_lowdim"),
+    # Lift from the two cameras plus proprioception; batch 64, as images cost ~10x more per sample.
+    "lift_image": Config(obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
+                         train=TrainConfig(batch_size=64, num_steps=6000, warmup_steps=200), name="lift_image"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
                     train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),

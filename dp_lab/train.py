@@ -42,3 +42,277 @@ def seed_everything(seed: int) -> torch.Generator:
     np.random.seed(seed)
     torch.manual_seed(seed)
     return torch.Generator().manual_seed(seed)
+
+
+# ================================================================================================
+# The training loop
+# ================================================================================================
+#
+#   for step in 1..num_steps:
+#       grad_accum x: batch -> policy.compute_loss -> (loss / grad_accum).backward()
+#       optimizer.step(); lr_schedule.step(); ema.update(policy)
+#       every val_every:     val_loss over the held-out episodes
+#       every sample_every:  train_action_mse_error = MSE(EMA policy's sampled chunk, demo chunk)
+#                            on one fixed training batch (as in the reference loop)
+#       every checkpoint_every (and at the end): checkpoint.pt, written atomically
+#
+# Under torchrun each process takes its share of every batch and DDP averages the gradients.
+
+import json as _json
+import os as _os
+import time as _time
+from pathlib import Path as _Path
+
+__all__ += ["open_replay_buffer", "train"]
+
+
+def open_replay_buffer(dataset: str | _os.PathLike, progress: bool = True):
+    """A zarr replay buffer from a path to one, or to a robomimic-style image hdf5 (cached as .zarr beside it)."""
+    from .data.replay_buffer import ReplayBuffer
+    from .data.robosuite_io import hdf5_to_zarr
+
+    path = _Path(dataset)
+    if path.suffix in (".hdf5", ".h5"):
+        cache = path.with_suffix(".zarr")
+        if not cache.exists():
+            if progress:
+                print(f"caching {path} as {cache} (first use only)")
+            hdf5_to_zarr(path, cache)
+        path = cache
+    return ReplayBuffer.open(path)
+
+
+def _dist():
+    """(rank, world_size), initialising torch.distributed when launched by torchrun."""
+    import torch.distributed as dist
+    world = int(_os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return (dist.get_rank(), world) if world > 1 else (0, 1)
+
+
+def _device() -> torch.device:
+    if torch.cuda.is_available():
+        return torch.device("cuda", int(_os.environ.get("LOCAL_RANK", "0")))
+    return torch.device("cpu")
+
+
+def _index_batches(n: int, batch: int, seed: int, epoch: int, rank: int, world: int, skip: int = 0):
+    """Epoch ``epoch``'s shuffled index batches (drop_last), this rank's share of each, from batch ``skip``."""
+    g = torch.Generator().manual_seed(seed * 100_003 + epoch)
+    perm = torch.randperm(n, generator=g)
+    per_rank = batch // world
+    for b in range(skip, n // batch):
+        idx = perm[b * batch: (b + 1) * batch]
+        yield idx[rank * per_rank: (rank + 1) * per_rank].tolist()
+
+
+def _loader(dataset, batches, num_workers: int):
+    from torch.utils.data import DataLoader
+    return DataLoader(dataset, batch_sampler=list(batches), num_workers=num_workers,
+                      multiprocessing_context="spawn" if num_workers else None)
+
+
+def _to(batch: dict, device) -> dict:
+    return {"obs": {k: v.to(device, non_blocking=True) for k, v in batch["obs"].items()},
+            "action": batch["action"].to(device, non_blocking=True)}
+
+
+def _check_finite(batch: dict, step: int) -> None:
+    bad = [k for k, v in batch["obs"].items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if not torch.isfinite(batch["action"]).all():
+        bad.append("action")
+    if bad:
+        raise FloatingPointError(f"step {step}: the batch has NaN or inf in {bad}; check the dataset")
+
+
+def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume: bool = True,
+          progress: bool = True, log=print) -> dict:
+    """Train a DiffusionPolicy on ``dataset`` (zarr, or image hdf5) into ``out_dir``.
+
+    Writes ``out_dir/checkpoint.pt`` and ``out_dir/metrics.jsonl`` (one JSON object per logged step).
+    If ``out_dir`` already holds a checkpoint of the same config and ``resume``, training continues
+    from it. Returns a summary dict (steps, wall time, last metrics, checkpoint path).
+    """
+    from tqdm.auto import tqdm
+
+    from .checkpoint import load_checkpoint, save_checkpoint
+    from .config import Config
+    from .data.sampler import SequenceDataset, SequenceSampler, split_episodes
+    from .ema import EMA
+    from .policy import DiffusionPolicy
+
+    rank, world = _dist()
+    device = _device()
+    tc, hc = cfg.train, cfg.horizon
+    if tc.batch_size % world:
+        raise ValueError(f"TrainConfig.batch_size={tc.batch_size} must be divisible by the {world} processes")
+    out_dir = _Path(out_dir)
+    ckpt_path = out_dir / "checkpoint.pt"
+    seed_everything(tc.seed + rank)
+
+    # -- data -------------------------------------------------------------------------------
+    buf = open_replay_buffer(dataset, progress=progress and rank == 0)
+    missing = [k for k in ("action",) + cfg.obs.keys if k not in buf]
+    if missing:
+        raise ValueError(f"dataset {buf.path} has no {missing}; the config wants obs keys {list(cfg.obs.keys)}. "
+                         f"It has {list(buf.keys)}")
+    val_ids = list(buf.attrs.get("val_episodes", []))
+    if not val_ids:
+        _, val_ids = split_episodes(buf.n_episodes, cfg.data.val_ratio, seed=tc.seed)
+        val_ids = list(val_ids)
+    train_ids = [i for i in range(buf.n_episodes) if i not in set(val_ids)]
+    if not train_ids:
+        raise ValueError(f"dataset {buf.path}: no training episodes left after holding out {val_ids}")
+    keys = ["action", *cfg.obs.keys]
+
+    def sampler(ids):
+        return SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps, episode_ids=ids, keys=keys,
+                               obs_keys=list(cfg.obs.keys))
+    train_ds = SequenceDataset(sampler(train_ids))
+    val_ds = SequenceDataset(sampler(val_ids)) if val_ids else None
+    if len(train_ds) < tc.batch_size:
+        raise ValueError(f"dataset {buf.path}: {len(train_ds)} training windows, fewer than one batch of "
+                         f"{tc.batch_size}; lower TrainConfig.batch_size or add demos")
+
+    shapes = {"action": int(buf["action"].shape[1])}
+    for k in cfg.obs.lowdim_keys:
+        shapes[k] = int(buf[k].shape[1])
+    for k in cfg.obs.image_keys:
+        shapes[k] = list(buf[k].shape[1:])
+
+    # -- model, optimiser, EMA ---------------------------------------------------------------
+    policy = DiffusionPolicy(cfg, shapes)
+    ends = buf.episode_ends
+    starts = [0] + ends[:-1].tolist()
+    fit = {k: torch.cat([torch.as_tensor(buf[k][starts[i]:ends[i]]) for i in train_ids]).float()
+           for k in ("action",) + cfg.obs.lowdim_keys}
+    policy.fit_normalizers(fit)
+    policy.to(device)
+    opt = make_optimizer(policy.parameters(), tc)
+    sched = make_lr_schedule(opt, tc.warmup_steps, tc.num_steps)
+    ema = EMA(policy, power=tc.ema_power, max_value=tc.ema_max_decay)
+    step, elapsed = 0, 0.0
+
+    if resume and ckpt_path.exists():
+        ckpt = load_checkpoint(ckpt_path, map_location=device)
+        if ckpt["config"] != cfg.to_dict():
+            old = Config.from_dict(ckpt["config"])
+            diff = [f for f in cfg.to_dict() if ckpt["config"].get(f) != cfg.to_dict()[f]]
+            raise ValueError(f"{ckpt_path} was trained with another config (differs in {diff}; it was "
+                             f"{old.name!r}); use a new output folder or delete the checkpoint")
+        if ckpt["shapes"] != shapes:
+            raise ValueError(f"{ckpt_path} was trained on data of shapes {ckpt['shapes']}, this dataset has {shapes}")
+        policy.load_state_dict(ckpt["model"])
+        ema.load_state_dict(ckpt["ema"])
+        opt.load_state_dict(ckpt["optimizer"])
+        sched.load_state_dict(ckpt["lr_scheduler"])
+        step, elapsed = int(ckpt["step"]), float(ckpt["meta"]["train_seconds"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        if rank == 0:
+            log(f"resuming from step {step} of {tc.num_steps} ({ckpt_path})")
+
+    model = policy
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(policy, device_ids=[device.index] if device.type == "cuda" else None)
+
+    # a fixed training batch for the sampled-action MSE
+    fixed_idx = list(range(0, len(train_ds), max(1, len(train_ds) // 64)))[:64]
+    fixed = _to(torch.utils.data.default_collate([train_ds[i] for i in fixed_idx]), device)
+
+    def save(metrics):
+        if rank != 0:
+            return
+        save_checkpoint(ckpt_path, {
+            "config": cfg.to_dict(), "shapes": shapes, "model": policy.state_dict(), "ema": ema.state_dict(),
+            "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(), "step": step,
+            "torch_rng": torch.get_rng_state(),
+            "meta": {"dataset": str(_Path(dataset)), "train_seconds": elapsed, "device": str(device),
+                     "world_size": world, "train_episodes": len(train_ids), "val_episodes": len(val_ids),
+                     "metrics": metrics, "torch": str(torch.__version__)}})
+
+    @torch.no_grad()
+    def validate() -> float | None:
+        if val_ds is None:
+            return None
+        policy.eval()
+        g = torch.Generator().manual_seed(tc.seed)
+        losses = []
+        n = min(len(val_ds), 8 * tc.batch_size)
+        idx = torch.linspace(0, len(val_ds) - 1, n).long().tolist()
+        for b in range(0, n, tc.batch_size):
+            batch = _to(torch.utils.data.default_collate([val_ds[i] for i in idx[b:b + tc.batch_size]]), device)
+            losses.append(policy.compute_loss(batch, generator=g).item())
+        policy.train()
+        return float(sum(losses) / len(losses))
+
+    @torch.no_grad()
+    def sampled_mse() -> float:
+        g = torch.Generator(device=device).manual_seed(tc.seed)
+        pred = ema.model.predict_action(fixed["obs"], generator=g)["action_pred"]
+        return float(torch.nn.functional.mse_loss(pred, fixed["action"]).item())
+
+    # -- the loop ----------------------------------------------------------------------------
+    if rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    metrics_path = out_dir / "metrics.jsonl"
+    per_epoch = len(train_ds) // tc.batch_size
+    bar = tqdm(total=tc.num_steps, initial=step, desc=f"train {cfg.name}", disable=not progress or rank != 0,
+               mininterval=2)
+    policy.train()
+    gen = torch.Generator().manual_seed(tc.seed * 7 + rank)
+    recent: list[float] = []
+    last: dict = {}
+    t0 = _time.perf_counter() - elapsed
+    micro = step * tc.grad_accum
+    while step < tc.num_steps:
+        epoch, skip = divmod(micro, per_epoch)
+        batches = _index_batches(len(train_ds), tc.batch_size, tc.seed, epoch, rank, world, skip)
+        for batch in _loader(train_ds, batches, cfg.data.num_workers):
+            batch = _to(batch, device)
+            _check_finite(batch, step + 1)
+            loss = model(batch, generator=gen)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"step {step + 1}: the loss is {loss.item()}; lower TrainConfig.lr?")
+            (loss / tc.grad_accum).backward()
+            micro += 1
+            recent.append(loss.item())
+            if micro % tc.grad_accum:
+                continue
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+            sched.step()
+            ema.update(policy)
+            step += 1
+            bar.update(1)
+            log_now = step % tc.val_every == 0 or step % tc.sample_every == 0 or step == tc.num_steps
+            if log_now and rank == 0:
+                elapsed = _time.perf_counter() - t0
+                row = {"step": step, "epoch": micro / per_epoch, "loss": sum(recent) / len(recent),
+                       "lr": sched.get_last_lr()[0], "seconds": round(elapsed, 2), "world_size": world}
+                recent = []
+                if step % tc.val_every == 0 or step == tc.num_steps:
+                    row["val_loss"] = validate()
+                if step % tc.sample_every == 0 or step == tc.num_steps:
+                    row["train_action_mse_error"] = sampled_mse()
+                last = row
+                with open(metrics_path, "a") as f:
+                    f.write(_json.dumps(row) + "\n")
+                bar.set_postfix(loss=f"{row['loss']:.4f}", val=row.get("val_loss"))
+            if step % tc.checkpoint_every == 0 or step == tc.num_steps:
+                elapsed = _time.perf_counter() - t0
+                save(last)
+            if step >= tc.num_steps:
+                break
+    bar.close()
+    elapsed = _time.perf_counter() - t0
+    if world > 1:
+        import torch.distributed as dist
+        check = torch.stack([p.detach().double().sum() for p in policy.parameters()]).sum().reshape(1)
+        all_checks = [torch.zeros_like(check) for _ in range(world)]
+        dist.all_gather(all_checks, check)
+        if not all(torch.allclose(c, all_checks[0]) for c in all_checks):
+            raise RuntimeError(f"DDP ranks ended with different weights: {[c.item() for c in all_checks]}")
+        dist.barrier()
+    return {"checkpoint": str(ckpt_path), "steps": step, "train_seconds": elapsed, "metrics": last,
+            "world_size": world, "shapes": shapes}

@@ -1,0 +1,74 @@
+"""Checkpoints as plain data: readable with ``torch.load(path, weights_only=True)``.
+
+A checkpoint is a dict of tensors, numbers, strings, lists and dicts, never a pickle of code::
+
+    format        "dp_lab.checkpoint/1"
+    config        Config.to_dict()
+    shapes        {"action": D_a, <lowdim key>: D, <image key>: [H, W, 3]}
+    model         the policy's state_dict (normalizer statistics included)
+    ema           EMA.state_dict()  (the weights evaluation uses)
+    optimizer, lr_scheduler, step, torch_rng     to resume
+    meta          dataset, wall time, device, metrics at save time ...
+
+Written to a temporary file and renamed, so an interrupted save leaves the last good one.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from .config import Config
+from .data.atomic import atomic_output
+
+__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "load_policy", "CheckpointError"]
+
+FORMAT = "dp_lab.checkpoint/1"
+
+
+class CheckpointError(ValueError):
+    """A file that is not a usable dp_lab checkpoint."""
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
+    payload = {"format": FORMAT, **payload}
+    with atomic_output(path, overwrite=True) as tmp:
+        torch.save(payload, tmp)
+    return Path(path)
+
+
+def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
+    """Load and check a checkpoint; raises CheckpointError with the reason."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means the same to the user
+        raise CheckpointError(f"{path}: not a readable dp_lab checkpoint (corrupt or truncated?): "
+                              f"{type(exc).__name__}: {str(exc)[:200]}") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        got = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise CheckpointError(f"{path}: not a dp_lab checkpoint (format {got!r}, expected {FORMAT!r})")
+    for key in ("config", "shapes", "model", "ema"):
+        if key not in ckpt:
+            raise CheckpointError(f"{path}: checkpoint has no {key!r}")
+    return ckpt
+
+
+def load_policy(path: str | os.PathLike, use_ema: bool = True, map_location="cpu"):
+    """The policy in a checkpoint, in eval mode, with its EMA weights (the ones to evaluate)."""
+    from .policy import DiffusionPolicy
+
+    ckpt = load_checkpoint(path, map_location)
+    cfg = Config.from_dict(ckpt["config"])
+    policy = DiffusionPolicy(cfg, ckpt["shapes"])
+    state = ckpt["ema"]["model"] if use_ema else ckpt["model"]
+    try:
+        policy.load_state_dict(state)
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path}: weights do not fit its own config: {str(exc)[:300]}") from exc
+    policy.meta = ckpt.get("meta", {})
+    return policy.eval()
