@@ -23,7 +23,7 @@ def _add(sub, name: str, help: str, description: str | None = None) -> argparse.
 def cmd_collect(a: argparse.Namespace) -> int:
     from .data.robosuite_io import record_demos
     r = record_demos(a.task, a.n_demos, a.out, seed_start=a.seed, robot=a.robot, max_steps=a.max_steps,
-                     overwrite=a.overwrite)
+                     action_noise=a.action_noise, overwrite=a.overwrite)
     print(f"{r['successes']} demos ({r['attempts']} attempts, mean {sum(r['steps']) / len(r['steps']):.0f} steps) "
           f"-> {r['path']}")
     return 0
@@ -63,6 +63,39 @@ def cmd_to_zarr(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(a: argparse.Namespace) -> int:
+    import json
+
+    from .config import get_preset, with_overrides
+    from .train import train
+    cfg = get_preset(a.config)
+    sets = list(a.set or [])
+    if a.steps is not None:
+        sets.append(f"train.num_steps={a.steps}")
+    if a.seed is not None:
+        sets.append(f"train.seed={a.seed}")
+    cfg = with_overrides(cfg, sets)
+    summary = train(cfg, a.dataset, a.out, resume=not a.no_resume)
+    print(json.dumps({k: summary[k] for k in ("checkpoint", "steps", "train_seconds", "metrics")}, indent=2))
+    return 0
+
+
+def cmd_eval(a: argparse.Namespace) -> int:
+    from .evaluate import evaluate_checkpoint
+    res = evaluate_checkpoint(a.checkpoint, episodes=a.episodes, seed=a.seed, video=a.video, json_path=a.json,
+                              video_episodes=a.video_episodes, sampler=a.sampler,
+                              num_inference_steps=a.inference_steps, n_action_steps=a.action_steps,
+                              max_steps=a.max_steps)
+    lo, hi = res["ci95"]
+    print(f"success {res['successes']}/{res['episodes']} = {res['success_rate']:.0%} (95% CI {lo:.0%}-{hi:.0%}), "
+          f"mean length {res['mean_steps']:.0f} steps, {res['episodes_per_minute']:.1f} episodes/min")
+    if a.video:
+        print(f"video: {a.video}")
+    if a.json:
+        print(f"json: {a.json}")
+    return 0
+
+
 def cmd_quickstart(a: argparse.Namespace) -> int:
     from .quickstart import run_toy
     out = run_toy(Path(a.out), fast=a.fast)
@@ -85,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="first episode seed; attempt i uses seed + i")
     c.add_argument("--robot", default="Panda")
     c.add_argument("--max-steps", type=int, default=None, help="step limit per episode (default: per task)")
+    c.add_argument("--action-noise", type=float, default=0.0,
+                   help="std of noise added to executed arm actions; the file keeps the clean labels")
     c.add_argument("--overwrite", action="store_true")
     c.set_defaults(func=cmd_collect)
 
@@ -118,6 +153,31 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--overwrite", action="store_true")
     c.set_defaults(func=cmd_to_zarr)
 
+    c = _add(sub, "train", "train a diffusion policy on a zarr replay buffer or an image hdf5")
+    c.add_argument("--dataset", required=True, help="a .zarr replay buffer, or a robomimic-style image .hdf5 "
+                   "(cached to .zarr beside it on first use)")
+    c.add_argument("--config", default="lift_lowdim", help="a named preset (see dp_lab.config.PRESETS)")
+    c.add_argument("--out", required=True, help="output folder: checkpoint.pt, metrics.jsonl")
+    c.add_argument("--steps", type=int, default=None, help="override train.num_steps")
+    c.add_argument("--seed", type=int, default=None, help="override train.seed")
+    c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="config overrides, e.g. train.lr=3e-4")
+    c.add_argument("--no-resume", action="store_true", help="fail instead of resuming from --out's checkpoint")
+    c.set_defaults(func=cmd_train)
+
+    c = _add(sub, "eval", "evaluate a checkpoint in closed loop on unseen seeded episodes")
+    c.add_argument("--checkpoint", required=True)
+    c.add_argument("--episodes", type=int, default=50)
+    c.add_argument("--seed", type=int, default=None, help="first episode seed (default: the evaluation range, "
+                   "disjoint from training demos)")
+    c.add_argument("--video", default=None, help="write an mp4 grid of the first episodes here")
+    c.add_argument("--video-episodes", type=int, default=4)
+    c.add_argument("--json", default=None, help="write the results here")
+    c.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="default: the checkpoint's config")
+    c.add_argument("--inference-steps", type=int, default=None)
+    c.add_argument("--action-steps", type=int, default=None, help="T_a to execute per chunk (default: config)")
+    c.add_argument("--max-steps", type=int, default=None)
+    c.set_defaults(func=cmd_eval)
+
     c = _add(sub, "quickstart", "run the course end to end (for now: the 2D multimodal toy)",
              "Train the 2D multimodal toy (diffusion vs MSE regression) and write its figure.")
     c.add_argument("--out", default="outputs/quickstart", help="output folder")
@@ -130,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileExistsError, FileNotFoundError) as exc:  # bad input: a message, not a traceback
+    except (ValueError, KeyError, FileExistsError, FileNotFoundError) as exc:  # bad input: a message
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

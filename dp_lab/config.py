@@ -31,7 +31,7 @@ from typing import Any
 from .schedulers import BETA_SCHEDULES, PREDICTION_TYPES
 
 __all__ = ["UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig", "ObsConfig", "DataConfig", "Config",
-           "PRESETS", "get_preset", "replace"]
+           "PRESETS", "get_preset", "with_overrides", "replace"]
 
 
 def _require(cond: bool, name: str, msg: str) -> None:
@@ -213,6 +213,32 @@ PRESETS: dict[str, Config] = {
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
                     train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),
 }
+
+
+def with_overrides(cfg: Config, overrides: list[str]) -> Config:
+    """Apply ``part.field=value`` strings, e.g. ``["train.lr=3e-4", "unet.down_dims=[32,64,128]"]``.
+
+    Values are read as JSON (numbers, lists, true/false) and fall back to plain strings.
+    """
+    import json
+
+    d = cfg.to_dict()
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        part, dot, fld = key.partition(".")
+        if not sep or not dot:
+            raise ValueError(f"override {item!r} must look like part.field=value, e.g. train.lr=3e-4")
+        if part not in d or not isinstance(d[part], dict):
+            raise ValueError(f"override {item!r}: no config part {part!r}; parts are "
+                             f"{[k for k, v in d.items() if isinstance(v, dict)]}")
+        if fld not in d[part]:
+            raise ValueError(f"override {item!r}: {part} has no field {fld!r}; fields are {sorted(d[part])}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        d[part][fld] = value
+    return Config.from_dict(d)
 
 
 def get_preset(name: str) -> Config:

@@ -127,12 +127,13 @@ def _check_finite(batch: dict, step: int) -> None:
 
 
 def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume: bool = True,
-          progress: bool = True, log=print) -> dict:
+          progress: bool = True, stop_at: int | None = None, log=print) -> dict:
     """Train a DiffusionPolicy on ``dataset`` (zarr, or image hdf5) into ``out_dir``.
 
     Writes ``out_dir/checkpoint.pt`` and ``out_dir/metrics.jsonl`` (one JSON object per logged step).
     If ``out_dir`` already holds a checkpoint of the same config and ``resume``, training continues
-    from it. Returns a summary dict (steps, wall time, last metrics, checkpoint path).
+    from it. ``stop_at`` ends this call after that many steps (with a checkpoint), as an interruption
+    would; calling again resumes. Returns a summary dict (steps, wall time, last metrics, checkpoint).
     """
     from tqdm.auto import tqdm
 
@@ -193,6 +194,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     sched = make_lr_schedule(opt, tc.warmup_steps, tc.num_steps)
     ema = EMA(policy, power=tc.ema_power, max_value=tc.ema_max_decay)
     step, elapsed = 0, 0.0
+    resumed_noise = None
 
     if resume and ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path, map_location=device)
@@ -209,6 +211,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
         sched.load_state_dict(ckpt["lr_scheduler"])
         step, elapsed = int(ckpt["step"]), float(ckpt["meta"]["train_seconds"])
         torch.set_rng_state(ckpt["torch_rng"])
+        resumed_noise = ckpt["noise_rng"]
         if rank == 0:
             log(f"resuming from step {step} of {tc.num_steps} ({ckpt_path})")
 
@@ -226,7 +229,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
         save_checkpoint(ckpt_path, {
             "config": cfg.to_dict(), "shapes": shapes, "model": policy.state_dict(), "ema": ema.state_dict(),
             "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(), "step": step,
-            "torch_rng": torch.get_rng_state(),
+            "torch_rng": torch.get_rng_state(), "noise_rng": gen.get_state(),
             "meta": {"dataset": str(_Path(dataset)), "train_seconds": elapsed, "device": str(device),
                      "world_size": world, "train_episodes": len(train_ids), "val_episodes": len(val_ids),
                      "metrics": metrics, "torch": str(torch.__version__)}})
@@ -260,12 +263,15 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     bar = tqdm(total=tc.num_steps, initial=step, desc=f"train {cfg.name}", disable=not progress or rank != 0,
                mininterval=2)
     policy.train()
-    gen = torch.Generator().manual_seed(tc.seed * 7 + rank)
+    gen = torch.Generator().manual_seed(tc.seed * 7 + rank)  # diffusion noise and steps, crops
+    if resumed_noise is not None:
+        gen.set_state(resumed_noise)
     recent: list[float] = []
     last: dict = {}
     t0 = _time.perf_counter() - elapsed
     micro = step * tc.grad_accum
-    while step < tc.num_steps:
+    end = tc.num_steps if stop_at is None else min(stop_at, tc.num_steps)
+    while step < end:
         epoch, skip = divmod(micro, per_epoch)
         batches = _index_batches(len(train_ds), tc.batch_size, tc.seed, epoch, rank, world, skip)
         for batch in _loader(train_ds, batches, cfg.data.num_workers):
@@ -299,10 +305,10 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
                 with open(metrics_path, "a") as f:
                     f.write(_json.dumps(row) + "\n")
                 bar.set_postfix(loss=f"{row['loss']:.4f}", val=row.get("val_loss"))
-            if step % tc.checkpoint_every == 0 or step == tc.num_steps:
+            if step % tc.checkpoint_every == 0 or step == end:
                 elapsed = _time.perf_counter() - t0
                 save(last)
-            if step >= tc.num_steps:
+            if step >= end:
                 break
     bar.close()
     elapsed = _time.perf_counter() - t0

@@ -198,17 +198,41 @@ def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_in
     return Path(out_path)
 
 
+def _collection_wrapper(env, directory: str, action_noise: float):
+    """robosuite's DataCollectionWrapper; with ``action_noise`` it executes a noisy action but records
+    the expert's clean one as the label (DART, Laskey et al. 2017), so the demos visit the states a
+    slightly-off policy reaches and show how to recover from them."""
+    from robosuite.wrappers import DataCollectionWrapper
+
+    class CleanLabelCollection(DataCollectionWrapper):
+        def __init__(self, env, directory):
+            # flush only at episode ends, so the last recorded action is always this step's
+            super().__init__(env, directory, flush_freq=10**9)
+            self.noise_rng = np.random.default_rng(0)
+
+        def step(self, action):
+            clean = np.asarray(action, dtype=np.float64)
+            noisy = clean.copy()
+            noisy[:-1] = np.clip(noisy[:-1] + self.noise_rng.normal(0.0, action_noise, noisy.shape[0] - 1), -1, 1)
+            ret = super().step(noisy)
+            self.action_infos[-1]["actions"] = clean
+            return ret
+
+    return CleanLabelCollection(env, directory) if action_noise > 0 else DataCollectionWrapper(env, directory)
+
+
 def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_start: int = 0,
                  robot: str = "Panda", max_steps: int | None = None, max_attempts: int | None = None,
-                 overwrite: bool = False, progress: bool = True) -> dict:
+                 action_noise: float = 0.0, overwrite: bool = False, progress: bool = True) -> dict:
     """Record ``n_demos`` successful scripted demos of ``task`` into a robosuite ``demo.hdf5``.
 
     Episode ``seed_start + i`` is attempt ``i``; a failed attempt is skipped (robosuite keeps only
-    successes), so the file records each demo's seed in ``attrs['seed']``.
+    successes), so the file records each demo's seed in ``attrs['seed']``. ``action_noise`` (std, in
+    action units, arm dims only) perturbs the executed actions while the file keeps the expert's
+    clean actions as labels; then ``states`` no longer follow from replaying ``actions``.
     Returns {"path", "seeds", "attempts", "successes", "steps"}.
     """
     from robosuite import load_composite_controller_config
-    from robosuite.wrappers import DataCollectionWrapper
     from tqdm.auto import tqdm
 
     from ..sim.envs import make_env
@@ -220,6 +244,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     max_attempts = max_attempts or 2 * n_demos + 10
     controller = load_composite_controller_config(robot=robot)
     env_info = {"env_name": task, "robots": robot, "controller_configs": controller, "control_freq": 20}
+    # (the noise level is recorded in data.attrs["dp_lab_action_noise"] below)
     env = make_env(task, robot=robot, controller_configs=controller, control_freq=20)
     raw = Path(tempfile.mkdtemp(prefix="dp_lab_raw_"))
     tried, seeds, lengths = [], [], []
@@ -227,10 +252,12 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     try:
         # The wrapper reloads the model from its own XML on every reset (that XML is the demo's
         # model_file), records states and actions on every step, and flushes an episode on the next reset.
-        wrapped = DataCollectionWrapper(env, str(raw))
+        wrapped = _collection_wrapper(env, str(raw), action_noise)
         while len(seeds) < n_demos and len(tried) < max_attempts:
             seed = seed_start + len(tried)
             tried.append(seed)
+            if action_noise > 0:
+                wrapped.noise_rng = np.random.default_rng([0xD1A7, seed])
             with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
                 ep = run_episode(wrapped, make_expert(task), seed, max_steps=max_steps)
             if ep["success"]:
@@ -242,6 +269,8 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
         if len(seeds) < n_demos:
             raise RuntimeError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} attempts")
         path = gather_demos(raw, out_path, env_info, seeds=tried, overwrite=overwrite)
+        with h5py.File(path, "a") as f:
+            f["data"].attrs["dp_lab_action_noise"] = float(action_noise)
     finally:
         env.close()
         shutil.rmtree(raw, ignore_errors=True)
