@@ -97,6 +97,20 @@ class DiffusionPolicy(nn.Module):
     forward = compute_loss  # DistributedDataParallel wraps forward()
 
     # -- inference -------------------------------------------------------------------------
+    def configure_inference(self, sampler: str | None = None, num_inference_steps: int | None = None,
+                            n_action_steps: int | None = None) -> "DiffusionPolicy":
+        """Change how the policy samples and acts at evaluation (training is unaffected)."""
+        if n_action_steps is not None:
+            limit = self.horizon - self.n_obs_steps + 1
+            if not 1 <= n_action_steps <= limit:
+                raise ValueError(f"n_action_steps T_a={n_action_steps} must be in [1, T_p - T_o + 1 = {limit}]")
+            self.n_action_steps = int(n_action_steps)
+        if sampler is not None:
+            self._sampler = sampler
+        if num_inference_steps is not None:
+            self._inference_steps = int(num_inference_steps)
+        return self
+
     def reset(self) -> None:
         """No state to clear: the rollout keeps the observation history."""
 
@@ -108,7 +122,8 @@ class DiffusionPolicy(nn.Module):
         obs = {k: torch.as_tensor(obs[k]).to(device) for k in self.obs_keys if k in obs} | \
             {k: v for k, v in obs.items() if k not in self.obs_keys}
         cond = self.encode_obs(obs)
-        chunk = self.diffusion.sample(cond, sampler=sampler, num_inference_steps=num_inference_steps,
+        chunk = self.diffusion.sample(cond, sampler=sampler or getattr(self, "_sampler", None),
+                                      num_inference_steps=num_inference_steps or getattr(self, "_inference_steps", None),
                                       generator=generator)
         action_pred = self.normalizers["action"].unnormalize(chunk)
         start = self.n_obs_steps - 1

@@ -62,3 +62,29 @@ def plot_compression(report: dict, ax=None):
     ax.set_xlabel("MiB")
     ax.legend()
     return ax
+
+
+def plot_metrics(metrics_path, axes=None):
+    """Plot a run's metrics.jsonl: loss and val_loss, and the sampled-action MSE, against step."""
+    import json
+
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(line) for line in open(metrics_path)]
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(9, 3))
+    step = [r["step"] for r in rows]
+    axes[0].plot(step, [r["loss"] for r in rows], label="train loss")
+    val = [(r["step"], r["val_loss"]) for r in rows if r.get("val_loss") is not None]
+    if val:
+        axes[0].plot(*zip(*val), "o-", ms=3, label="val_loss (held-out episodes)")
+    axes[0].set_yscale("log")
+    axes[0].set_xlabel("step")
+    axes[0].legend(fontsize=8)
+    mse = [(r["step"], r["train_action_mse_error"]) for r in rows if "train_action_mse_error" in r]
+    if mse:
+        axes[1].plot(*zip(*mse), "o-", ms=3, color="tab:green")
+    axes[1].set_yscale("log")
+    axes[1].set_xlabel("step")
+    axes[1].set_title("train_action_mse_error (sampled chunk vs demo)", fontsize=9)
+    return axes

@@ -1,0 +1,64 @@
+"""``python -m dp_lab eval``: a checkpoint in closed loop on unseen seeded episodes, with JSON and video.
+
+Evaluation seeds start at ``dp_lab.sim.envs.EVAL_SEEDS_START`` (1,000,000), far from the training
+demos' seeds (0, 1, 2, ...), so no evaluation episode is a training episode.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from pathlib import Path
+
+import torch
+
+__all__ = ["evaluate_checkpoint", "save_video"]
+
+
+def save_video(result: dict, path: str | os.PathLike, ncols: int | None = None, fps: int = 20) -> Path:
+    """An mp4 grid of ``result["videos"]``, each framed green (success) or red (failure)."""
+    from .video import grid, overlay, write_mp4
+
+    vids = result.get("videos") or []
+    if not vids:
+        raise ValueError("no episodes were recorded: pass video_episodes > 0")
+    framed = [overlay(v["frames"], f"seed {v['seed']}: {'success' if v['success'] else 'failure'}", v["success"])
+              for v in vids]
+    return write_mp4(path, grid(framed, ncols=ncols), fps=fps)
+
+
+def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed: int | None = None,
+                        video: str | None = None, json_path: str | None = None, video_episodes: int = 4,
+                        sampler: str | None = None, num_inference_steps: int | None = None,
+                        n_action_steps: int | None = None, max_steps: int | None = None,
+                        progress: bool = True) -> dict:
+    """Evaluate ``checkpoint``'s EMA policy; returns the JSON-ready result (videos written, not returned)."""
+    from .checkpoint import load_policy
+    from .sim.envs import EVAL_SEEDS_START
+    from .sim.rollout import evaluate, without_videos
+
+    torch.set_grad_enabled(False)
+    policy = load_policy(checkpoint)
+    policy.configure_inference(sampler=sampler, num_inference_steps=num_inference_steps,
+                               n_action_steps=n_action_steps)
+    cfg = policy.cfg
+    seed = EVAL_SEEDS_START if seed is None else seed
+    n_video = min(video_episodes, episodes) if video else 0
+    sizes = {policy.shapes[k][0] for k in cfg.obs.image_keys}
+    if len(sizes) > 1:
+        raise ValueError(f"{checkpoint}: cameras of different sizes {sizes} are not supported by evaluate")
+    res = evaluate(policy, task=cfg.data.task, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
+                   camera_size=sizes.pop() if sizes else 84, video_episodes=n_video, progress=progress)
+    if video:
+        save_video(res, video)
+    out = without_videos(res)
+    out.update(checkpoint=str(checkpoint), config=cfg.name,
+               sampler=getattr(policy, "_sampler", None) or cfg.scheduler.sampler,
+               num_inference_steps=getattr(policy, "_inference_steps", None) or cfg.scheduler.num_inference_steps,
+               n_action_steps=policy.n_action_steps, machine=f"{platform.processor() or platform.machine()}, "
+               f"{os.cpu_count()} CPUs, torch {torch.__version__}")
+    if json_path:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(out, indent=2))
+    return out
