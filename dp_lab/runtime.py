@@ -14,3 +14,21 @@ def is_fast() -> bool:
 
 
 FAST: bool = is_fast()
+
+
+import contextlib
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run a block with ``n`` intra-op threads. Batch-1 inference (a rollout's action chunks) is a
+    stream of tiny ops: one thread avoids the thread pool's hand-offs, and does not stall when
+    another process holds the second core (measured: 4 ms against 33 ms per U-Net forward then)."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)

@@ -31,6 +31,7 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 import numpy as np
 import torch
 
+from ..runtime import torch_threads
 from .envs import EVAL_SEEDS_START, format_obs, make_env, reset_seeded
 
 __all__ = ["Policy", "ObsHistory", "run_rollout", "evaluate", "wilson_interval", "without_videos",
@@ -391,22 +392,23 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
     episodes, videos, plan_ms, n_plans = [], [], [], 0
     start = time.perf_counter()
     try:
-        bar = tqdm(range(n_episodes), desc=f"eval {task}", disable=not progress)
-        for i in bar:
-            seed = int(seed_start) + i
-            if tracker is not None:
-                tracker.reset()
-            r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if i < video_episodes else None,
-                            video_size=video_size, on_step=tracker)
-            ep = dict(seed=seed, success=bool(r["success"]), steps=int(r["steps"]))
-            if tracker is not None:
-                ep["failure_phase"] = None if r["success"] else tracker.furthest
-            episodes.append(ep)
-            if "frames" in r:
-                videos.append(dict(seed=seed, success=ep["success"], frames=r["frames"]))
-            plan_ms.append(r["inference_ms"] * r["n_plans"])
-            n_plans += r["n_plans"]
-            bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/{len(episodes)}")
+        with torch_threads(1):  # batch-1 inference: one thread is faster, see dp_lab.runtime
+            bar = tqdm(range(n_episodes), desc=f"eval {task}", disable=not progress)
+            for i in bar:
+                seed = int(seed_start) + i
+                if tracker is not None:
+                    tracker.reset()
+                r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if i < video_episodes else None,
+                                video_size=video_size, on_step=tracker)
+                ep = dict(seed=seed, success=bool(r["success"]), steps=int(r["steps"]))
+                if tracker is not None:
+                    ep["failure_phase"] = None if r["success"] else tracker.furthest
+                episodes.append(ep)
+                if "frames" in r:
+                    videos.append(dict(seed=seed, success=ep["success"], frames=r["frames"]))
+                plan_ms.append(r["inference_ms"] * r["n_plans"])
+                n_plans += r["n_plans"]
+                bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/{len(episodes)}")
     finally:
         if own_env:
             env.close()
