@@ -207,8 +207,10 @@ PRESETS: dict[str, Config] = {
     "cpu": Config(name="cpu"),
     "lift_lowdim": Config(name="lift_lowdim"),
     # Lift from the two cameras plus proprioception; batch 64, as images cost ~10x more per sample.
-    "lift_image": Config(obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
-                         train=TrainConfig(batch_size=64, num_steps=6000, warmup_steps=200), name="lift_image"),
+    # A smaller U-Net keeps the shipped checkpoint at a few MiB and the step time on the encoders.
+    "lift_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                         obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
+                         train=TrainConfig(batch_size=64, num_steps=2000, warmup_steps=100), name="lift_image"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
                     train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),

@@ -1,6 +1,22 @@
-"""The data path after recording: the zarr replay buffer and the windows the trainer samples from it."""
+"""The data path: robosuite/robomimic files (robosuite_io), the zarr replay buffer, and training windows.
 
-from .replay_buffer import ReplayBuffer
-from .sampler import SequenceDataset, SequenceSampler, make_indices, split_episodes
+Names load on first use, so the file tools (``collect``, ``states-to-obs``) and their worker processes
+don't import torch; only ``sampler`` hands out torch tensors.
+"""
 
-__all__ = ["ReplayBuffer", "SequenceSampler", "SequenceDataset", "make_indices", "split_episodes"]
+from __future__ import annotations
+
+import importlib
+
+_LAZY = {"ReplayBuffer": "replay_buffer", "SequenceSampler": "sampler", "SequenceDataset": "sampler",
+         "make_indices": "sampler", "split_episodes": "sampler"}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'dp_lab.data' has no attribute {name!r}")

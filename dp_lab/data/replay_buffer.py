@@ -21,16 +21,21 @@ is zarr-python >= 3. ``open`` reads either.
 Chunks and compression:
 
 - Images (uint8, (N, H, W, C)) are stored one frame per chunk, so a sampler that wants 2 frames of
-  an episode decompresses 2 frames, not 100. Each frame is compressed with Blosc zstd level 3 and
-  bit-shuffle, which ``benchmarks/bench_sampler.py`` measured best of the Blosc options on rendered-
-  looking frames (smooth shading, flat shapes). Plain byte-shuffle does nothing for 1-byte pixels.
+  an episode decompresses 2 frames, not 100. Each frame is compressed with Blosc zstd level 3 and no
+  shuffle. ``benchmarks/bench_sampler.py`` compares the Blosc options on rendered-looking 84x84
+  frames: zstd without shuffle compressed best (8.6x on clean frames, 3.2x with +-1 noise on 10% of
+  pixels), bit-shuffle much worse (2.6x, 2.0x: it splits the smooth pixel values into noisy bit
+  planes), and byte-shuffle is a no-op for 1-byte pixels. Levels 3 and 5 differ by 2-3% in size;
+  level 3 encodes about twice as fast.
 - Low-dim arrays (anything else) are chunked in runs of many steps (about 64 KiB per chunk) and
   compressed with Blosc zstd and byte-shuffle, which groups the bytes of floats.
 
 Writing is streamed and atomic. ``write`` appends one episode at a time (arrays are resized as it
 goes), so a dataset larger than RAM can be written. Everything goes into a temporary sibling
 directory that is renamed into place only once the last episode is written; if anything fails, or
-the user presses Ctrl-C, the temporary directory is removed and nothing is left at ``path``.
+the user presses Ctrl-C, the temporary directory is removed and nothing is left at ``path``. (A
+Ctrl-C during an episode's write is held until zarr's I/O thread has finished that write, so the
+removal cannot race with files still being created.)
 
 Reading is lazy and read-only. ``buf[key]`` is the zarr array itself and reads nothing until it is
 sliced. A ``ReplayBuffer`` pickles as its path and re-opens its zarr handles in each process, so it is
@@ -39,10 +44,14 @@ safe to hand to torch DataLoader workers (fork or spawn).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
+import signal
 import tempfile
+import threading
+import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -71,12 +80,12 @@ def _chunks(dtype: np.dtype, step_shape: tuple[int, ...]) -> tuple[int, ...]:
 
 
 def _compressor(image: bool, zarr_format: int):
-    """Blosc zstd: bit-shuffle for uint8 frames, byte-shuffle for everything else."""
+    """Blosc zstd: no shuffle for uint8 frames, byte-shuffle for everything else."""
     clevel = IMAGE_CLEVEL if image else LOWDIM_CLEVEL
     if zarr_format == 2:   # format 2 stores a numcodecs codec
-        shuffle = numcodecs.Blosc.BITSHUFFLE if image else numcodecs.Blosc.SHUFFLE
+        shuffle = numcodecs.Blosc.NOSHUFFLE if image else numcodecs.Blosc.SHUFFLE
         return numcodecs.Blosc(cname="zstd", clevel=clevel, shuffle=shuffle)
-    return zarr.codecs.BloscCodec(cname="zstd", clevel=clevel, shuffle="bitshuffle" if image else "shuffle")
+    return zarr.codecs.BloscCodec(cname="zstd", clevel=clevel, shuffle="noshuffle" if image else "shuffle")
 
 
 def _check_key(key: Any, episode: int) -> str:
@@ -115,6 +124,39 @@ def _check_episode(index: int, episode: Any, first: dict[str, np.ndarray] | None
                 raise ValueError(f"episode {index} key {key!r} has steps of shape {arr.shape[1:]} {arr.dtype}, "
                                  f"but episode 0 had {ref.shape[1:]} {ref.dtype}; make them match before writing")
     return arrays
+
+
+@contextlib.contextmanager
+def _finish_before_ctrl_c():
+    """Hold a Ctrl-C that arrives inside the block until the block ends, then deliver it.
+
+    zarr writes chunks on its own I/O thread. A KeyboardInterrupt raised while the main thread waits
+    for it does not stop those writes, so the temporary directory would be removed while files are
+    still being created in it. Holding the interrupt for the length of one episode's write avoids that.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield   # signals only reach the main thread
+        return
+    held = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if held:
+            if callable(previous):
+                previous(signal.SIGINT, None)   # Python's default handler raises KeyboardInterrupt
+            elif previous == signal.SIG_DFL:
+                raise KeyboardInterrupt
+
+
+def _remove(path: Path):
+    """rmtree that retries briefly: zarr may still be finishing a write after an error."""
+    for _ in range(5):
+        shutil.rmtree(path, ignore_errors=True)
+        if not path.exists():
+            return
+        time.sleep(0.1)
 
 
 class ReplayBuffer:
@@ -261,38 +303,44 @@ class ReplayBuffer:
             raise FileExistsError(f"'{path}' already exists; pass overwrite=True to replace it, or pick another path")
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f"{path.name}.tmp-{os.getpid()}-", dir=path.parent))
+        old = None   # with overwrite=True, the previous buffer waits here until the new one is in place
         try:
             cls._write_into(tmp, episodes, zarr_format, attrs)
-            if path.exists():   # overwrite=True: move the old one aside, put the new one in, drop the old
+            if path.exists():
                 old = Path(tempfile.mkdtemp(prefix=f"{path.name}.old-", dir=path.parent))
                 os.replace(path, old / "old")
-                os.replace(tmp, path)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, path)
+            os.replace(tmp, path)
         except BaseException:   # includes KeyboardInterrupt: leave nothing partial behind
-            shutil.rmtree(tmp, ignore_errors=True)
+            _remove(tmp)
+            if old is not None and (old / "old").exists() and not path.exists():
+                os.replace(old / "old", path)   # interrupted between the two renames: put the old one back
             raise
+        finally:
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
         return cls.open(path)
 
     @staticmethod
     def _write_into(tmp: Path, episodes: Iterable[Mapping[str, np.ndarray]], zarr_format: int, attrs: dict):
-        root = zarr.open_group(str(tmp), mode="w", zarr_format=zarr_format)
-        data, meta = root.create_group("data"), root.create_group("meta")
+        with _finish_before_ctrl_c():
+            root = zarr.open_group(str(tmp), mode="w", zarr_format=zarr_format)
+            data, meta = root.create_group("data"), root.create_group("meta")
         first, arrays, ends = None, {}, []
-        for index, episode in enumerate(episodes):
+        for index, episode in enumerate(episodes):   # a Ctrl-C in the caller's generator lands at once
             episode = _check_episode(index, episode, first)
-            if first is None:   # the first episode fixes keys, dtypes and step shapes
-                first = {k: v[:0] for k, v in episode.items()}
+            with _finish_before_ctrl_c():
+                if first is None:   # the first episode fixes keys, dtypes and step shapes
+                    first = {k: np.empty((0, *v.shape[1:]), v.dtype) for k, v in episode.items()}   # not a view
+                    for key, v in episode.items():
+                        arrays[key] = data.create_array(
+                            key, shape=(0, *v.shape[1:]), dtype=v.dtype, chunks=_chunks(v.dtype, v.shape[1:]),
+                            compressors=_compressor(is_image(v.dtype, v.shape), zarr_format))
                 for key, v in episode.items():
-                    arrays[key] = data.create_array(
-                        key, shape=(0, *v.shape[1:]), dtype=v.dtype, chunks=_chunks(v.dtype, v.shape[1:]),
-                        compressors=_compressor(is_image(v.dtype, v.shape), zarr_format))
-            for key, v in episode.items():
-                arrays[key].append(v, axis=0)
+                    arrays[key].append(v, axis=0)
             ends.append((ends[-1] if ends else 0) + len(next(iter(episode.values()))))
         if first is None:
             raise ValueError("no episodes to write: the iterable was empty")
-        meta.create_array("episode_ends", data=np.asarray(ends, dtype=np.int64), chunks=(max(len(ends), 1),),
-                          compressors=None)
-        root.attrs.update(attrs)
+        with _finish_before_ctrl_c():
+            meta.create_array("episode_ends", data=np.asarray(ends, dtype=np.int64),
+                              chunks=(max(len(ends), 1),), compressors=None)
+            root.attrs.update(attrs)

@@ -196,7 +196,8 @@ class SequenceSampler:
 class SequenceDataset(torch.utils.data.Dataset):
     """Torch view of a sampler: item -> {"obs": {key: (T_o, ...)}, "action": (T_p, D_a) float32}.
 
-    Floating obs become float32; images stay uint8 (T_o, H, W, C), the encoder converts them.
+    Floating obs become float32; images stay uint8 (T_o, H, W, C), the encoder converts them. Keys the
+    sampler reads that are neither obs nor the action are not returned.
     Safe with DataLoader(num_workers > 0): each worker re-opens the zarr buffer from its path.
     """
 
