@@ -96,13 +96,29 @@ def cmd_eval(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(a: argparse.Namespace) -> int:
+    import os
+
+    from .checkpoint import export_checkpoint
+    out = export_checkpoint(a.checkpoint, a.out, half=not a.fp32)
+    print(f"{out}: {os.path.getsize(out) / 2**20:.1f} MiB")
+    return 0
+
+
 def cmd_quickstart(a: argparse.Namespace) -> int:
-    from .quickstart import run_toy
-    out = run_toy(Path(a.out), fast=a.fast)
-    print(f"figure: {out['figure']}")
-    print(f"diffusion samples  left {out['diffusion']['left']:.0%}  right {out['diffusion']['right']:.0%}  "
-          f"through the obstacle {out['diffusion']['gap']:.0%}")
-    print(f"MSE regressor      through the obstacle {out['regressor']['gap']:.0%}")
+    from .quickstart import run_lift, run_toy
+    if a.toy:
+        out = run_toy(Path(a.out), fast=a.fast)
+        print(f"figure: {out['figure']}")
+        print(f"diffusion samples  left {out['diffusion']['left']:.0%}  right {out['diffusion']['right']:.0%}  "
+              f"through the obstacle {out['diffusion']['gap']:.0%}")
+        print(f"MSE regressor      through the obstacle {out['regressor']['gap']:.0%}")
+        return 0
+    out = run_lift(Path(a.out), fast=a.fast)
+    lo, hi = out["ci95"]
+    print(f"\nLift low-dim policy: success {out['success_rate']:.0%} on {out['episodes']} unseen episodes "
+          f"(95% CI {lo:.0%}-{hi:.0%}); trained {out['train_s'] / 60:.1f} min, whole run {out['total_s'] / 60:.1f} min")
+    print(f"video: {out['video']}")
     return 0
 
 
@@ -178,8 +194,16 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-steps", type=int, default=None)
     c.set_defaults(func=cmd_eval)
 
-    c = _add(sub, "quickstart", "run the course end to end (for now: the 2D multimodal toy)",
-             "Train the 2D multimodal toy (diffusion vs MSE regression) and write its figure.")
+    c = _add(sub, "export", "a small, shippable copy of a checkpoint: EMA weights only, fp16")
+    c.add_argument("--checkpoint", required=True)
+    c.add_argument("--out", required=True)
+    c.add_argument("--fp32", action="store_true", help="keep float32 weights")
+    c.set_defaults(func=cmd_export)
+
+    c = _add(sub, "quickstart", "run Lift end to end: collect, render, zarr, train, evaluate, video",
+             "Collect 100 Lift demos, render them, build the zarr, train a low-dim policy, evaluate it on 50 "
+             "unseen episodes and write a video. --toy runs the 2D multimodal toy instead.")
+    c.add_argument("--toy", action="store_true", help="the 2D multimodal toy of notebook 01")
     c.add_argument("--out", default="outputs/quickstart", help="output folder")
     c.add_argument("--fast", action="store_true", default=is_fast(), help="shrink training, as DP_LAB_FAST=1 does")
     c.set_defaults(func=cmd_quickstart)

@@ -23,7 +23,7 @@ import torch
 from .config import Config
 from .data.atomic import atomic_output
 
-__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "load_policy", "CheckpointError"]
+__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "load_policy", "export_checkpoint", "CheckpointError"]
 
 FORMAT = "dp_lab.checkpoint/1"
 
@@ -66,9 +66,25 @@ def load_policy(path: str | os.PathLike, use_ema: bool = True, map_location="cpu
     cfg = Config.from_dict(ckpt["config"])
     policy = DiffusionPolicy(cfg, ckpt["shapes"])
     state = ckpt["ema"]["model"] if use_ema else ckpt["model"]
+    if not state:
+        raise CheckpointError(f"{path}: has no {'EMA' if use_ema else 'raw'} weights (an exported checkpoint keeps EMA only)")
     try:
         policy.load_state_dict(state)
     except RuntimeError as exc:
         raise CheckpointError(f"{path}: weights do not fit its own config: {str(exc)[:300]}") from exc
     policy.meta = ckpt.get("meta", {})
     return policy.eval()
+
+
+def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, half: bool = True) -> Path:
+    """A small copy for shipping: the EMA weights only (fp16 if ``half``), no optimizer or raw weights.
+
+    It loads with :func:`load_policy` like any checkpoint (weights are cast back to float32); it cannot
+    resume training.
+    """
+    ckpt = load_checkpoint(src)
+    ema = {k: (v.half() if half and v.is_floating_point() else v) for k, v in ckpt["ema"]["model"].items()}
+    out = {k: ckpt[k] for k in ("config", "shapes", "step") if k in ckpt}
+    out.update(model={}, ema={"model": ema, "optimization_step": ckpt["ema"]["optimization_step"]},
+               meta={**ckpt.get("meta", {}), "exported_from": str(src), "weights": "ema, fp16" if half else "ema"})
+    return save_checkpoint(dst, out)

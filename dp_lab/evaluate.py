@@ -38,7 +38,6 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     from .sim.envs import EVAL_SEEDS_START
     from .sim.rollout import evaluate, without_videos
 
-    torch.set_grad_enabled(False)
     policy = load_policy(checkpoint)
     policy.configure_inference(sampler=sampler, num_inference_steps=num_inference_steps,
                                n_action_steps=n_action_steps)
@@ -48,8 +47,9 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     sizes = {policy.shapes[k][0] for k in cfg.obs.image_keys}
     if len(sizes) > 1:
         raise ValueError(f"{checkpoint}: cameras of different sizes {sizes} are not supported by evaluate")
-    res = evaluate(policy, task=cfg.data.task, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
-                   camera_size=sizes.pop() if sizes else 84, video_episodes=n_video, progress=progress)
+    with torch.no_grad():
+        res = evaluate(policy, task=cfg.data.task, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
+                       camera_size=sizes.pop() if sizes else 84, video_episodes=n_video, progress=progress)
     if video:
         save_video(res, video)
     out = without_videos(res)

@@ -1,7 +1,8 @@
 """``python -m dp_lab quickstart``: the course's main job, end to end, with no arguments.
 
-For now it is the 2D multimodal toy: train a diffusion model and an MSE regressor on the same
-demos, sample both at an observation with two valid answers, and save the comparison figure.
+:func:`run_lift` (the default): 100 scripted Lift demos -> rendered observations -> zarr -> a low-dim
+diffusion policy -> 50 unseen evaluation episodes -> success rate and video.
+:func:`run_toy` (``--toy``): the 2D multimodal toy of notebook 01, diffusion against MSE regression.
 """
 
 from __future__ import annotations
@@ -44,4 +45,45 @@ def run_toy(out: Path, fast: bool = False, n_demos: int = 2000, n_samples: int =
     summary = {"figure": str(figure), "config": cfg.to_dict(), "train_seconds": result.seconds,
                "diffusion": toy.mode_shares(diff_paths), "regressor": toy.mode_shares(reg_paths)}
     (out / "toy_summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def run_lift(out: Path, fast: bool = False, n_demos: int = 100, steps: int = 1000, episodes: int = 50) -> dict:
+    """The whole Lift pipeline: collect -> render -> zarr -> train low-dim -> evaluate -> video."""
+    import time
+
+    from .config import get_preset, with_overrides
+    from .data import robosuite_io as rio
+    from .evaluate import evaluate_checkpoint
+    from .train import train
+
+    if fast:
+        n_demos, steps, episodes = 4, 20, 2
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    times = {}
+    print(f"1/5 collect {n_demos} scripted Lift demos (executed actions noised, clean labels)")
+    demo = out / "demo.hdf5"
+    rio.record_demos("Lift", n_demos, demo, seed_start=0, action_noise=0.2, overwrite=True)
+    rio.convert(demo)
+    times["collect_s"] = time.perf_counter() - t0
+    print("2/5 render observations from the recorded states (agentview camera + low-dim)")
+    image = rio.states_to_obs(demo, "image.hdf5", camera_names=("agentview",), exclude_next_obs=True, overwrite=True)
+    times["render_s"] = time.perf_counter() - t0 - times["collect_s"]
+    print("3/5 build the zarr replay buffer")
+    rio.hdf5_to_zarr(image, out / "lift.zarr", overwrite=True)
+    print(f"4/5 train the low-dim policy ({steps} steps)")
+    cfg = with_overrides(get_preset("lift_lowdim"), [f"train.num_steps={steps}"] +
+                         (["train.batch_size=32", "train.val_every=10", "train.sample_every=10",
+                           "train.warmup_steps=2"] if fast else []))
+    run = train(cfg, out / "lift.zarr", out / "lowdim", resume=False)
+    times["train_s"] = run["train_seconds"]
+    print(f"5/5 evaluate on {episodes} unseen episodes")
+    res = evaluate_checkpoint(out / "lowdim" / "checkpoint.pt", episodes=episodes, video=str(out / "lift.mp4"),
+                              json_path=str(out / "eval.json"), video_episodes=min(4, episodes))
+    times["total_s"] = time.perf_counter() - t0
+    summary = {"success_rate": res["success_rate"], "ci95": res["ci95"], "episodes": episodes,
+               "video": str(out / "lift.mp4"), "checkpoint": str(out / "lowdim" / "checkpoint.pt"), **times}
+    (out / "quickstart.json").write_text(json.dumps(summary, indent=2))
     return summary
