@@ -12,9 +12,7 @@ first use, so ``python -m dp_lab states-to-obs`` and its workers don't pay for i
 
 from __future__ import annotations
 
-import importlib
-
-from .runtime import FAST
+from .runtime import FAST, lazy_attributes
 
 __version__ = "0.1.0"
 
@@ -28,12 +26,7 @@ _LAZY = {
 __all__ = sorted(_LAZY) + ["FAST", "__version__"]
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'dp_lab' has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY, globals())
 
 
 def __dir__():

@@ -32,3 +32,16 @@ def torch_threads(n: int):
         yield
     finally:
         torch.set_num_threads(old)
+
+
+def lazy_attributes(package: str, table: dict[str, str], namespace: dict):
+    """A module ``__getattr__`` that imports ``name`` from ``package.<table[name]>`` on first use."""
+    import importlib
+
+    def __getattr__(name: str):
+        if name in table:
+            value = getattr(importlib.import_module(f"{package}.{table[name]}"), name)
+            namespace[name] = value
+            return value
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+    return __getattr__

@@ -6,7 +6,7 @@ don't import torch; only ``sampler`` hands out torch tensors.
 
 from __future__ import annotations
 
-import importlib
+from ..runtime import lazy_attributes
 
 _LAZY = {"ReplayBuffer": "replay_buffer", "SequenceSampler": "sampler", "SequenceDataset": "sampler",
          "make_indices": "sampler", "split_episodes": "sampler"}
@@ -14,9 +14,4 @@ _LAZY = {"ReplayBuffer": "replay_buffer", "SequenceSampler": "sampler", "Sequenc
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'dp_lab.data' has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY, globals())
