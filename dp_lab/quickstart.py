@@ -48,7 +48,7 @@ def run_toy(out: Path, fast: bool = False, n_demos: int = 2000, n_samples: int =
     return summary
 
 
-def run_lift(out: Path, fast: bool = False, n_demos: int = 100, steps: int = 1000, episodes: int = 50) -> dict:
+def run_lift(out: Path, fast: bool = False, n_demos: int = 100, steps: int | None = None, episodes: int = 50) -> dict:
     """The whole Lift pipeline: collect -> render -> zarr -> train low-dim -> evaluate -> video."""
     import time
 
@@ -73,8 +73,10 @@ def run_lift(out: Path, fast: bool = False, n_demos: int = 100, steps: int = 100
     times["render_s"] = time.perf_counter() - t0 - times["collect_s"]
     print("3/5 build the zarr replay buffer")
     rio.hdf5_to_zarr(image, out / "lift.zarr", overwrite=True)
+    cfg = get_preset("lift_lowdim")
+    steps = steps or cfg.train.num_steps
     print(f"4/5 train the low-dim policy ({steps} steps)")
-    cfg = with_overrides(get_preset("lift_lowdim"), [f"train.num_steps={steps}"] +
+    cfg = with_overrides(cfg, [f"train.num_steps={steps}"] +
                          (["train.batch_size=32", "train.val_every=10", "train.sample_every=10",
                            "train.warmup_steps=2"] if fast else []))
     run = train(cfg, out / "lift.zarr", out / "lowdim", resume=False)

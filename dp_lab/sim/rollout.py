@@ -242,6 +242,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
     keys = tuple(policy.obs_keys)
 
     obs = format_obs(reset_seeded(env, seed))
+    torch.manual_seed(seed)  # the policy's sampling noise too: episode `seed` replays exactly
     missing = [k for k in keys if k not in obs]
     if missing:
         cams = camera_names_for(missing)
