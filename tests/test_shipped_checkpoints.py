@@ -1,0 +1,42 @@
+"""The checkpoints in data/checkpoints: small, plain data, and they replay their recorded episodes.
+
+Evaluation is seeded per episode (placement, robot noise and the policy's sampling noise), so the
+first recorded episodes come out the same again; the full 50-episode figures are reproduced with the
+``eval_command`` in each JSON record.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from dp_lab.checkpoint import load_policy
+from dp_lab.evaluate import evaluate_checkpoint
+
+CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
+NAMES = ["lift_lowdim", "lift_image"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_record_and_file_agree(name):
+    rec = json.loads((CKPTS / f"{name}.json").read_text())
+    path = CKPTS / f"{name}.pt"
+    assert path.stat().st_size < 6 * 2**20
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["config"]["name"] == rec["config"] == name
+    assert ckpt["step"] == rec["train"]["steps"]
+    ev = rec["eval"]
+    assert ev["episodes"] == len(rec["eval_per_episode"]) == 50
+    assert ev["successes"] == sum(e["success"] for e in rec["eval_per_episode"])
+    lo, hi = ev["ci95"]
+    assert lo <= ev["success_rate"] <= hi
+    policy = load_policy(path)
+    assert policy.cfg.name == name and not policy.training
+
+
+@pytest.mark.parametrize("name,n", [("lift_lowdim", 3), ("lift_image", 1)])
+def test_first_recorded_episodes_replay(name, n):
+    rec = json.loads((CKPTS / f"{name}.json").read_text())
+    res = evaluate_checkpoint(CKPTS / f"{name}.pt", episodes=n, progress=False)
+    assert res["per_episode"] == rec["eval_per_episode"][:n]
