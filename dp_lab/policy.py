@@ -119,8 +119,7 @@ class DiffusionPolicy(nn.Module):
                        num_inference_steps: int | None = None) -> dict[str, torch.Tensor]:
         """obs {key: (B, T_o, ...)} -> {"action": (B, T_a, D_a), "action_pred": (B, T_p, D_a)}, env units."""
         device = next(self.parameters()).device
-        obs = {k: torch.as_tensor(obs[k]).to(device) for k in self.obs_keys if k in obs} | \
-            {k: v for k, v in obs.items() if k not in self.obs_keys}
+        obs = {k: torch.as_tensor(v).to(device) for k, v in obs.items()}
         cond = self.encode_obs(obs)
         chunk = self.diffusion.sample(cond, sampler=sampler or getattr(self, "_sampler", None),
                                       num_inference_steps=num_inference_steps or getattr(self, "_inference_steps", None),

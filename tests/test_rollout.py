@@ -86,19 +86,6 @@ class ConstantPolicy:
         return {"action": a[:, :self.n_action_steps], "action_pred": a}
 
 
-@pytest.fixture(scope="module")
-def lift_env():
-    env = make_env("Lift")
-    yield env
-    env.close()
-
-
-@pytest.fixture(scope="module")
-def stack_env():
-    env = make_env("Stack")
-    yield env
-    env.close()
-
 
 @pytest.fixture(scope="module")
 def lift_expert(lift_env):

@@ -106,19 +106,6 @@ def test_grasp_yaws_are_cube_symmetric_and_reachable():
 
 # --- envs ------------------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def lift_env():
-    env = make_env("Lift")
-    yield env
-    env.close()
-
-
-@pytest.fixture(scope="module")
-def stack_env():
-    env = make_env("Stack")
-    yield env
-    env.close()
-
 
 def test_make_env_lift_has_7d_osc_actions(lift_env):
     low, high = lift_env.action_spec

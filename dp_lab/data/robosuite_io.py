@@ -341,8 +341,7 @@ def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, wid
 
 
 def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool) -> None:
-    _WORKER["env"] = env = _env_from_args(env_args, camera_names, height, width, fast_render)
-    _WORKER["xml"] = env.sim.model.get_xml()  # demos recorded by dp_lab's collect match it: no reload
+    _WORKER["env"] = _env_from_args(env_args, camera_names, height, width, fast_render)
 
 
 def _render_demo(job: tuple) -> dict:
