@@ -5,6 +5,8 @@ Commands, in the order of the data path:
     convert        robomimic's convert_robosuite: env_args, num_samples, train/valid mask
     states-to-obs  robomimic's dataset_states_to_obs: render cameras and low-dim obs from states
     to-zarr        robomimic-style image hdf5 -> compressed zarr replay buffer
+    train, eval, export   a policy from a dataset; its success rate on unseen episodes; a small copy
+    study          horizon / steps / modes: the studies of notebook 04 (dp_lab.studies), JSON and a plot
     quickstart     the course's main job, end to end
 """
 
@@ -100,8 +102,48 @@ def cmd_export(a: argparse.Namespace) -> int:
     import os
 
     from .checkpoint import export_checkpoint
-    out = export_checkpoint(a.checkpoint, a.out, half=not a.fp32)
+    out = export_checkpoint(a.checkpoint, a.out, half=not a.fp32, n_action_steps=a.action_steps)
     print(f"{out}: {os.path.getsize(out) / 2**20:.1f} MiB")
+    return 0
+
+
+def cmd_study(a: argparse.Namespace) -> int:
+    import json
+
+    import matplotlib
+    matplotlib.use("Agg")
+
+    from . import studies, viz
+    from .checkpoint import load_policy
+    policy = load_policy(a.checkpoint)
+    task, robot = policy.cfg.data.task, policy.cfg.data.robot
+    if a.which == "horizon":
+        values = a.values or [1, 2, 4, 8, policy.horizon - policy.n_obs_steps + 1]
+        out = studies.horizon_study(policy, task, values, episodes=a.episodes, seed_start=a.seed, robot=robot)
+        fig = viz.plot_study(out, "n_action_steps", "action horizon T_a", "mean_action_change",
+                             "action change per step (lower: smoother)")
+    elif a.which == "steps":
+        out = studies.inference_steps_study(policy, task, a.values or [1, 2, 5, 10, 100], episodes=a.episodes,
+                                            seed_start=a.seed, robot=robot)
+        fig = viz.plot_study(out, "num_inference_steps", "DDIM denoising steps", "inference_ms",
+                             "ms per action chunk", log_x=True)
+    else:
+        if not a.dataset:
+            raise ValueError("study modes needs --dataset: the data the regression baseline trains on")
+        from .regression import train_regression
+        baseline = train_regression(policy.cfg, a.dataset, steps=a.baseline_steps)
+        out = studies.modes_study(policy, baseline, task, robot=robot)
+        out["baseline"] = {"steps": a.baseline_steps, "train_seconds": baseline.train_seconds, "dataset": a.dataset}
+        fig = viz.plot_modes(out)
+    rows = out if isinstance(out, list) else [out]
+    record = {"study": a.which, "checkpoint": a.checkpoint, "task": task, "rows": rows}
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.json).write_text(json.dumps(record, indent=2))
+    fig.savefig(a.plot, dpi=120, bbox_inches="tight")
+    for r in rows:
+        print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()
+               if not isinstance(v, list) or k in ("ci95", "demo_turns", "rollout_turns")})
+    print(f"json: {a.json}\nplot: {a.plot}")
     return 0
 
 
@@ -198,7 +240,25 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--checkpoint", required=True)
     c.add_argument("--out", required=True)
     c.add_argument("--fp32", action="store_true", help="keep float32 weights")
+    c.add_argument("--action-steps", type=int, default=None,
+                   help="T_a the copy runs with by default (an inference choice; default: as trained)")
     c.set_defaults(func=cmd_export)
+
+    c = _add(sub, "study", "the studies of notebook 04: T_a, DDIM steps, multimodality (JSON and a plot)",
+             "horizon: success and smoothness against T_a; steps: success and latency against DDIM steps; "
+             "modes: sampled chunks at a start where the demos disagree, next to an MSE-regression baseline. "
+             "Episodes use the study seeds (from 2,000,000), apart from training and evaluation seeds.")
+    c.add_argument("which", choices=["horizon", "steps", "modes"])
+    c.add_argument("--checkpoint", required=True)
+    c.add_argument("--episodes", type=int, default=20, help="episodes per setting")
+    c.add_argument("--seed", type=int, default=2_000_000, help="first episode seed")
+    c.add_argument("--values", type=int, nargs="*", default=None,
+                   help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
+    c.add_argument("--dataset", default=None, help="modes: the dataset the regression baseline trains on")
+    c.add_argument("--baseline-steps", type=int, default=3000, help="modes: regression training steps")
+    c.add_argument("--json", required=True)
+    c.add_argument("--plot", required=True, help="a .png")
+    c.set_defaults(func=cmd_study)
 
     c = _add(sub, "quickstart", "run Lift end to end: collect, render, zarr, train, evaluate, video",
              "Collect 100 Lift demos, render them, build the zarr, train a low-dim policy, evaluate it on 50 "

@@ -15,6 +15,7 @@ Written to a temporary file and renamed, so an interrupted save leaves the last 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -76,15 +77,26 @@ def load_policy(path: str | os.PathLike, use_ema: bool = True, map_location="cpu
     return policy.eval()
 
 
-def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, half: bool = True) -> Path:
+def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, half: bool = True,
+                      n_action_steps: int | None = None) -> Path:
     """A small copy for shipping: the EMA weights only (fp16 if ``half``), no optimizer or raw weights.
 
     It loads with :func:`load_policy` like any checkpoint (weights are cast back to float32); it cannot
-    resume training.
+    resume training. ``n_action_steps`` sets the T_a the copy runs with by default. T_a is an inference
+    choice (training fits all T_p actions either way), so it can be chosen after training, on seeds kept
+    apart from the evaluation seeds; the training value is kept in ``meta["trained_n_action_steps"]``.
     """
     ckpt = load_checkpoint(src)
     ema = {k: (v.half() if half and v.is_floating_point() else v) for k, v in ckpt["ema"]["model"].items()}
     out = {k: ckpt[k] for k in ("config", "shapes", "step") if k in ckpt}
-    out.update(model={}, ema={"model": ema, "optimization_step": ckpt["ema"]["optimization_step"]},
-               meta={**ckpt.get("meta", {}), "exported_from": str(src), "weights": "ema, fp16" if half else "ema"})
+    meta = {**ckpt.get("meta", {}), "exported_from": str(src), "weights": "ema, fp16" if half else "ema"}
+    if n_action_steps is not None:
+        cfg = Config.from_dict(out["config"])
+        try:
+            horizon = dataclasses.replace(cfg.horizon, n_action_steps=int(n_action_steps))
+        except ValueError as exc:
+            raise ValueError(f"export_checkpoint: {exc}") from None
+        meta["trained_n_action_steps"] = cfg.horizon.n_action_steps
+        out["config"] = dataclasses.replace(cfg, horizon=horizon).to_dict()
+    out.update(model={}, ema={"model": ema, "optimization_step": ckpt["ema"]["optimization_step"]}, meta=meta)
     return save_checkpoint(dst, out)

@@ -155,6 +155,7 @@ class ObsConfig:
 @dataclass(frozen=True)
 class DataConfig:
     task: str = "Lift"           # robosuite task the data and evaluation use
+    robot: str = "Panda"         # robosuite robot the data and evaluation use
     val_ratio: float = 0.1       # share of episodes held out for val_loss (when the dataset has no mask)
     num_workers: int = 0         # DataLoader worker processes (spawned; zarr does not survive fork)
 
@@ -211,9 +212,21 @@ PRESETS: dict[str, Config] = {
                           train=TrainConfig(num_steps=2000), name="lift_lowdim"),
     # Lift from the two cameras plus proprioception; batch 64, as images cost ~10x more per sample.
     # A smaller U-Net keeps the shipped checkpoint at a few MiB and the step time on the encoders.
+    # T_a = 4: re-planning every 4 steps lets the image policy correct a slipping grasp sooner; on
+    # selection seeds it beat T_a = 8 (20/20 vs 19/20; 49/50 vs 44/50 later on the evaluation seeds).
     "lift_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                         horizon=HorizonConfig(n_action_steps=4),
                          obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
                          train=TrainConfig(batch_size=64, num_steps=2000, warmup_steps=100), name="lift_image"),
+    # Stack from low-dim obs (both cubes' poses and the gripper): the lift_lowdim network, trained twice
+    # as long, since a Stack demo is twice as long and has four stages.
+    "stack_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                           train=TrainConfig(num_steps=4000), data=DataConfig(task="Stack"), name="stack_lowdim"),
+    # Stack from the two cameras plus proprioception: the lift_image network on Stack data.
+    "stack_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                          obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
+                          train=TrainConfig(batch_size=64, num_steps=3000, warmup_steps=100),
+                          data=DataConfig(task="Stack"), name="stack_image"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
                     train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),

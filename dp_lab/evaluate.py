@@ -48,7 +48,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     if len(sizes) > 1:
         raise ValueError(f"{checkpoint}: cameras of different sizes {sizes} are not supported by evaluate")
     with torch.no_grad():
-        res = evaluate(policy, task=cfg.data.task, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
+        res = evaluate(policy, task=cfg.data.task, robot=cfg.data.robot, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
                        camera_size=sizes.pop() if sizes else 84, video_episodes=n_video, progress=progress)
     if video:
         save_video(res, video)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["image_grid", "plot_horizons", "plot_compression"]
+__all__ = ["image_grid", "plot_horizons", "plot_compression", "plot_metrics", "plot_study", "plot_modes",
+           "plot_chunks", "plot_failure_phases"]
 
 
 def image_grid(images, ncols: int = 5, titles=None, size: float = 1.8):
@@ -88,3 +89,118 @@ def plot_metrics(metrics_path, axes=None):
     axes[1].set_xlabel("step")
     axes[1].set_title("train_action_mse_error (sampled chunk vs demo)", fontsize=9)
     return axes
+
+
+def plot_study(rows: list[dict], x_key: str, x_label: str, y2_key: str, y2_label: str, log_x: bool = False,
+               ax=None):
+    """A study from :mod:`dp_lab.studies`: success rate (with its 95% interval) and a second quantity.
+
+    ``rows`` [{x_key, success_rate, ci95, y2_key, ...}]; success is drawn on the left axis, ``y2_key``
+    (smoothness, latency) on the right. Returns the figure.
+    """
+    import matplotlib.pyplot as plt
+
+    ax = ax or plt.subplots(figsize=(6.5, 3.2))[1]
+    x = np.array([r[x_key] for r in rows], dtype=float)
+    p = np.array([r["success_rate"] for r in rows])
+    lo = p - np.array([r["ci95"][0] for r in rows])
+    hi = np.array([r["ci95"][1] for r in rows]) - p
+    n = rows[0]["episodes"]
+    ax.errorbar(x, p, yerr=[lo, hi], fmt="o-", color="tab:blue", capsize=3, label=f"success ({n} episodes, 95% CI)")
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_ylabel("success rate", color="tab:blue")
+    ax.set_xlabel(x_label)
+    if log_x:
+        ax.set_xscale("log")
+    ax.set_xticks(x, [f"{v:g}" for v in x])
+    ax2 = ax.twinx()
+    ax2.plot(x, [r[y2_key] for r in rows], "s--", color="tab:red", label=y2_label)
+    ax2.set_ylabel(y2_label, color="tab:red")
+    if y2_key == "inference_ms":
+        ax2.set_yscale("log")
+    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    ax.legend(handles, [h.get_label() for h in handles], fontsize=7, loc="lower center")
+    ax.figure.tight_layout()
+    return ax.figure
+
+
+def plot_modes(result: dict, ax=None):
+    """:func:`dp_lab.studies.modes_study`: the yaw turns the sampled chunks command at one ambiguous start.
+
+    A histogram of the diffusion policy's sampled chunks, ticks for its closed-loop rollouts, the two
+    turns the demos take from such a start, and the regression baseline's one answer. Returns the figure.
+    """
+    import matplotlib.pyplot as plt
+
+    ax = ax or plt.subplots(figsize=(6.5, 3.2))[1]
+    deg = np.rad2deg
+    ax.hist(deg(result["samples_turn"]), bins=40, color="tab:blue", alpha=0.7,
+            label=f"diffusion policy: {result['n_samples']} sampled chunks")
+    top = ax.get_ylim()[1]
+    ax.plot(deg(result["rollout_turns"]), np.full(len(result["rollout_turns"]), -0.04 * top), "|", ms=14,
+            color="tab:blue", label=f"diffusion policy: hand turn after {result['rollout_steps']} steps, "
+            f"{len(result['rollout_turns'])} rollouts")
+    for i, t in enumerate(result["demo_turns"]):
+        ax.axvline(deg(t), color="tab:green", ls=":", lw=2, label="the two equally good grasp turns" if i == 0 else None)
+    ax.axvline(deg(result["baseline_turn"]), color="tab:red", lw=2, label="MSE regression: its one chunk")
+    ax.plot([deg(result["baseline_rollout_turn"])], [-0.04 * top], "v", color="tab:red", ms=9,
+            label="MSE regression: hand turn in closed loop")
+    ax.set_xlabel("yaw turn of the hand (deg)")
+    ax.set_ylabel("chunks")
+    ax.set_title(f"Stack, seed {result['seed']}: where the demos disagree", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.figure.tight_layout()
+    return ax.figure
+
+
+def plot_chunks(rollout: dict, n_obs_steps: int, dims=(0, 1, 2, 6), names=("dx", "dy", "dz", "gripper"),
+                every: int = 1, axes=None):
+    """Each predicted chunk drawn over the actions a rollout executed, one panel per action dim.
+
+    ``rollout`` from :func:`dp_lab.sim.rollout.run_rollout` with ``record_chunks=True``: its
+    ``actions`` (T, D_a) and ``chunks`` [(t, (T_p, D_a))]. A chunk planned at step t covers steps
+    t - (T_o - 1) ... t - (T_o - 1) + T_p - 1; its first T_a actions after index T_o - 1 are the ones
+    that ran. ``every`` draws every n-th chunk. Returns the axes.
+    """
+    import matplotlib.pyplot as plt
+
+    actions = np.asarray(rollout["actions"])
+    chunks = rollout.get("chunks")
+    if not chunks:
+        raise ValueError("plot_chunks: the rollout has no chunks; run it with record_chunks=True")
+    if axes is None:
+        _, axes = plt.subplots(len(dims), 1, figsize=(9, 1.6 * len(dims)), sharex=True)
+    colors = plt.cm.viridis(np.linspace(0, 1, len(chunks)))
+    for ax, d, name in zip(axes, dims, names):
+        ax.plot(np.arange(len(actions)), actions[:, d], color="black", lw=1.5, label="executed")
+        for i, (t, chunk) in enumerate(chunks[::every]):
+            steps = t - (n_obs_steps - 1) + np.arange(len(chunk))
+            ax.plot(steps, chunk[:, d], color=colors[i * every], lw=0.8, alpha=0.8,
+                    label="predicted chunks (colour: when planned)" if i == 0 else None)
+        ax.set_ylabel(name)
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("step")
+    return axes
+
+
+def plot_failure_phases(results: dict[str, dict], ax=None):
+    """Bars of how far failed Stack episodes got, one group per result.
+
+    ``results`` {label: evaluate() result or a checkpoint record's "eval"}, each with
+    ``failure_phases`` {phase: count} and ``episodes``. Returns the axes.
+    """
+    import matplotlib.pyplot as plt
+
+    from .sim.rollout import STACK_PHASES
+
+    phases = list(STACK_PHASES[:-1])
+    ax = ax or plt.subplots(figsize=(6, 2.8))[1]
+    width = 0.8 / max(1, len(results))
+    x = np.arange(len(phases))
+    for i, (label, res) in enumerate(results.items()):
+        counts = [res.get("failure_phases", {}).get(p, 0) for p in phases]
+        ax.bar(x + i * width, counts, width, label=f"{label} ({sum(counts)} failed of {res['episodes']})")
+    ax.set_xticks(x + width * (len(results) - 1) / 2, [f"stuck at {p}" for p in phases])
+    ax.set_ylabel("failed episodes")
+    ax.legend(fontsize=7)
+    return ax

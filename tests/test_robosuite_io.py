@@ -243,3 +243,45 @@ def test_interrupted_run_leaves_nothing(pipeline, tmp_path, monkeypatch):
 def test_existing_output_is_not_overwritten(pipeline):
     with pytest.raises(FileExistsError, match="overwrite"):
         rio.states_to_obs(pipeline["demo"], pipeline["image"], workers=1)
+
+
+def test_stack_demo_goes_through_the_whole_pipeline(tmp_path):
+    """Stack's reward() needs the action (Lift's does not): its states render, score and convert too."""
+    rec = rio.record_demos("Stack", 1, tmp_path / "demo.hdf5", seed_start=0, progress=False)
+    rio.convert(rec["path"])
+    out = rio.states_to_obs(rec["path"], "low_dim.hdf5", camera_names=(), workers=1, progress=False)
+    with h5py.File(out) as f:
+        g = f["data/demo_1"]
+        T = g["actions"].shape[0]
+        assert g["obs/object"].shape[0] == T
+        # the recorded states end with cubeA resting on cubeB: robosuite's own reward says success
+        assert g["rewards"][-1] == 1.0 and g["dones"][-1] == 1
+        assert g["obs/cubeA_pos"][-1, 2] > g["obs/cubeA_pos"][0, 2] + 0.04
+    buf = rio.hdf5_to_zarr(out, tmp_path / "stack.zarr")
+    assert buf.n_episodes == 1 and buf.n_steps == T
+
+
+def fake_raw_episode(raw: Path, stamp: str, successful: bool, n: int = 4) -> None:
+    """One DataCollectionWrapper folder: n + 1 states, n actions, and its flag "a success at some step"."""
+    ep = raw / f"ep_{stamp}"
+    ep.mkdir(parents=True)
+    (ep / "model.xml").write_text("<mujoco/>")
+    np.savez(ep / "state_1.npz", env="Stack", states=np.zeros((n + 1, 8)),
+             action_infos=np.array([{"actions": np.zeros(7)} for _ in range(n)]), successful=successful)
+
+
+def test_gather_keeps_what_the_recorder_says_not_any_step_success(tmp_path):
+    """A Stack episode that was a success for a moment (cubeA then fell off) is not a demo."""
+    raw = tmp_path / "raw"
+    fake_raw_episode(raw, "100_1", True)  # a success in the middle only: the recorder says no
+    fake_raw_episode(raw, "100_2", True)  # solved at the end
+    info = {"env_name": "Stack", "robots": "Panda"}
+    robosuite_rule = rio.gather_demos(raw, tmp_path / "any.hdf5", info, seeds=[0, 1])
+    ours = rio.gather_demos(raw, tmp_path / "last.hdf5", info, seeds=[0, 1], keep=[False, True])
+    with h5py.File(robosuite_rule) as f:
+        assert [f[f"data/{k}"].attrs["seed"] for k in f["data"]] == [0, 1]
+    with h5py.File(ours) as f:
+        assert list(f["data"]) == ["demo_1"] and f["data/demo_1"].attrs["seed"] == 1
+        assert f["data/demo_1/states"].shape == (4, 8)  # the state after the last action is dropped
+    with pytest.raises(ValueError, match="2 episode folders but 1 keep flags"):
+        rio.gather_demos(raw, tmp_path / "x.hdf5", info, keep=[True])

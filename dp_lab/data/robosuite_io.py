@@ -147,12 +147,17 @@ def iter_demos(path: str | os.PathLike, keys: Sequence[str] | None = None) -> It
 # ------------------------------------------------------------------------------------------------
 
 def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_info: dict,
-                 seeds: Sequence[int] | None = None, overwrite: bool = False) -> Path:
+                 seeds: Sequence[int] | None = None, keep: Sequence[bool] | None = None,
+                 overwrite: bool = False) -> Path:
     """Gather DataCollectionWrapper's episode folders into one robosuite ``demo.hdf5``.
 
     Like robosuite's ``gather_demonstrations_as_hdf5``, it keeps successful episodes only and drops the
     last state (recorded after the last action). Unlike it, episodes keep recording order, and
     ``seeds`` (one per episode folder, in that order) are stored as each demo's ``attrs['seed']``.
+
+    "Successful" is robosuite's rule unless ``keep`` (one flag per folder) says otherwise: robosuite
+    keeps an episode that was a success at *any* step, so a Stack episode where cubeA sat on cubeB for
+    a moment and then fell off counts. The recorder passes ``keep`` = success at the last step.
     """
     import robosuite
 
@@ -162,6 +167,8 @@ def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_in
                  key=lambda p: float(".".join(p.name.split("_")[1:3])))
     if seeds is not None and len(seeds) != len(eps):
         raise ValueError(f"{raw_dir}: {len(eps)} episode folders but {len(seeds)} seeds")
+    if keep is not None and len(keep) != len(eps):
+        raise ValueError(f"{raw_dir}: {len(eps)} episode folders but {len(keep)} keep flags")
     with atomic_output(out_path, overwrite=overwrite) as tmp:
         with h5py.File(tmp, "w") as f:
             grp = f.create_group("data")
@@ -175,7 +182,7 @@ def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_in
                     states.extend(d["states"])
                     actions.extend(a["actions"] for a in d["action_infos"])
                     success = success or bool(d["successful"])
-                if not states or not success:
+                if not states or not (success if keep is None else keep[i]):
                     continue
                 del states[-1]
                 if len(states) != len(actions):
@@ -247,7 +254,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     # (the noise level is recorded in data.attrs["dp_lab_action_noise"] below)
     env = make_env(task, robot=robot, controller_configs=controller, control_freq=20)
     raw = Path(tempfile.mkdtemp(prefix="dp_lab_raw_"))
-    tried, seeds, lengths = [], [], []
+    tried, seeds, lengths, kept = [], [], [], []
     bar = tqdm(total=n_demos, desc=f"collect {task}", disable=not progress)
     try:
         # The wrapper reloads the model from its own XML on every reset (that XML is the demo's
@@ -260,6 +267,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                 wrapped.noise_rng = np.random.default_rng([0xD1A7, seed])
             with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
                 ep = run_episode(wrapped, make_expert(task), seed, max_steps=max_steps)
+            kept.append(bool(ep["success"]))  # solved at the last step, not just at some step
             if ep["success"]:
                 seeds.append(seed)
                 lengths.append(ep["steps"])
@@ -268,7 +276,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
         bar.close()
         if len(seeds) < n_demos:
             raise RuntimeError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} attempts")
-        path = gather_demos(raw, out_path, env_info, seeds=tried, overwrite=overwrite)
+        path = gather_demos(raw, out_path, env_info, seeds=tried, keep=kept, overwrite=overwrite)
         with h5py.File(path, "a") as f:
             f["data"].attrs["dp_lab_action_noise"] = float(action_noise)
     finally:
@@ -366,7 +374,7 @@ def _render_demo(job: tuple) -> dict:
             env.step(actions[-1])
         frames.append(format_obs(env._get_observations(force_update=True)))
         if t > 0:
-            rewards.append(float(env.reward()))
+            rewards.append(float(env.reward(actions[t - 1])))  # Stack.reward needs the action
             success.append(bool(env._check_success()))
     T = len(states)
     dones = np.zeros(T, dtype=np.int64)

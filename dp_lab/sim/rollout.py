@@ -35,7 +35,8 @@ from ..runtime import torch_threads
 from .envs import EVAL_SEEDS_START, format_obs, make_env, reset_seeded
 
 __all__ = ["Policy", "ObsHistory", "run_rollout", "evaluate", "wilson_interval", "without_videos",
-           "stack_phase", "StackPhaseTracker", "STACK_PHASES", "DEFAULT_MAX_STEPS", "camera_names_for"]
+           "stack_phase", "StackPhaseTracker", "STACK_PHASES", "DEFAULT_MAX_STEPS", "camera_names_for",
+           "action_change"]
 
 DEFAULT_MAX_STEPS = {"Lift": 200, "Stack": 400}  # at 20 Hz: 10 s and 20 s; the experts need ~50 and ~115
 STACK_PHASES = ("grasp", "transport", "place", "release", "done")  # in order; "done" is success
@@ -201,7 +202,7 @@ def _check_video_camera(env, camera: str, size: int) -> None:
 
 def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: str | None = None,
                 video_size: int = 128, record_chunks: bool = False, tail_steps: int | None = None,
-                on_step: Callable | None = None) -> dict:
+                on_step: Callable | None = None, noise_seed: int | None = None) -> dict:
     """One closed-loop, receding-horizon episode of ``policy`` in ``env`` from episode ``seed``.
 
     Every T_a steps the policy plans from the history (:class:`ObsHistory`), and its T_a actions run
@@ -219,12 +220,16 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
         tail_steps: actions to keep running after the first success (for the video); default 10 with
             ``video_camera``, else 0.
         on_step: ``on_step(env)`` after the reset and after every action (e.g. :class:`StackPhaseTracker`).
+        noise_seed: seeds torch for the policy's sampling noise; default ``seed``, so an episode replays
+            exactly. Different values run the same start with different diffusion noise.
 
     Returns:
         dict with
             seed (int), success (bool: solved within ``max_steps``), steps (int: actions to the first
             success, or all of them), first_success_step (int | None: 1-based), tail_steps (int run),
             eef_pos: (steps + tail + 1, 3) float, row 0 at the reset,
+            actions: (steps + tail, D_a) float, the actions executed,
+            action_change (float): :func:`action_change` of the first ``steps`` actions,
             frames: list of (S, S, 3) uint8 upright, one at the reset and one after each action (only
             with ``video_camera``), chunks: list of (t, (T_p, D_a) array) (only with ``record_chunks``),
             n_plans (int: predict_action calls, ceil(steps / T_a) plus any in the tail),
@@ -242,7 +247,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
     keys = tuple(policy.obs_keys)
 
     obs = format_obs(reset_seeded(env, seed))
-    torch.manual_seed(seed)  # the policy's sampling noise too: episode `seed` replays exactly
+    torch.manual_seed(seed if noise_seed is None else noise_seed)  # so episode `seed` replays exactly
     missing = [k for k in keys if k not in obs]
     if missing:
         cams = camera_names_for(missing)
@@ -254,7 +259,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
     history.reset(obs)
     frames = [_render(env, video_camera, video_size)] if video_camera else None
     eef = [np.array(obs["robot0_eef_pos"], dtype=np.float64)]
-    chunks, plan_times = [], []
+    chunks, plan_times, executed = [], [], []
     plan: np.ndarray | None = None
     if on_step is not None:
         on_step(env)
@@ -271,6 +276,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
                 pred = out.get("action_pred", out["action"])
                 chunks.append((t + tail, pred[0].detach().cpu().numpy().astype(np.float64)))
         action, plan = plan[0], plan[1:]
+        executed.append(action)
         raw, _, _, _ = env.step(action)
         obs = format_obs(raw)
         history.push(obs)
@@ -288,13 +294,29 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
 
     result = dict(seed=int(seed), success=first_success is not None, steps=int(t), first_success_step=first_success,
                   tail_steps=int(tail),
-                  eef_pos=np.asarray(eef), n_plans=len(plan_times),
+                  eef_pos=np.asarray(eef), actions=np.asarray(executed).reshape(-1, env.action_dim),
+                  action_change=action_change(np.asarray(executed[:t])), n_plans=len(plan_times),
                   inference_ms=1000.0 * float(np.mean(plan_times)) if plan_times else 0.0)
     if frames is not None:
         result["frames"] = frames
     if record_chunks:
         result["chunks"] = chunks
     return result
+
+
+def action_change(actions: np.ndarray, dims: slice = slice(0, 6)) -> float:
+    """Mean step-to-step change of the arm commands, ``mean_t |a_t - a_{t-1}|_2`` over ``dims``.
+
+    ``actions`` (T, D_a); the default dims are OSC_POSE's six arm dimensions (the gripper's open/close
+    jumps are meant). Lower is smoother; a jump where one chunk hands over to the next shows up here.
+    0.0 for fewer than two actions.
+    """
+    a = np.asarray(actions, dtype=np.float64)
+    if a.ndim != 2:
+        raise ValueError(f"action_change: actions must be (T, D_a), got shape {a.shape}")
+    if len(a) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(a[:, dims], axis=0), axis=1).mean())
 
 
 def _check_plan(out, n_act: int, action_dim: int) -> np.ndarray:
@@ -364,8 +386,9 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
             task, n_episodes, seed_start, max_steps, success_rate, successes, episodes, ci95 [lo, hi]
             (Wilson), mean_steps (all episodes), mean_steps_success (None if none succeeded),
             episodes_per_minute (wall clock of the episodes, env build excluded), inference_ms (mean per
-            plan), per_episode [{seed, success, steps}] (Stack adds failure_phase: the furthest of
-            STACK_PHASES a failed episode reached, None on success), failure_phases (Stack: counts);
+            plan), mean_action_change (:func:`action_change`, mean over episodes),
+            per_episode [{seed, success, steps, action_change}] (Stack adds failure_phase: the furthest
+            of STACK_PHASES a failed episode reached, None on success), failure_phases (Stack: counts);
             videos: [{seed, success, frames: list of (S, S, 3) uint8}] for the first video_episodes.
     """
     if max_steps is None:
@@ -401,7 +424,8 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
                     tracker.reset()
                 r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if i < video_episodes else None,
                                 video_size=video_size, on_step=tracker)
-                ep = dict(seed=seed, success=bool(r["success"]), steps=int(r["steps"]))
+                ep = dict(seed=seed, success=bool(r["success"]), steps=int(r["steps"]),
+                          action_change=r["action_change"])
                 if tracker is not None:
                     ep["failure_phase"] = None if r["success"] else tracker.furthest
                 episodes.append(ep)
@@ -424,6 +448,7 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
                   ci95=list(wilson_interval(successes, n_episodes)),
                   mean_steps=float(np.mean(steps)),
                   mean_steps_success=float(np.mean(ok_steps)) if ok_steps else None,
+                  mean_action_change=float(np.mean([e["action_change"] for e in episodes])),
                   episodes_per_minute=60.0 * n_episodes / elapsed if elapsed > 0 else float("inf"),
                   inference_ms=float(sum(plan_ms) / n_plans) if n_plans else 0.0,
                   per_episode=episodes)

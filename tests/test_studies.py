@@ -1,0 +1,150 @@
+"""dp_lab.studies, the regression baseline and their plots: the measures are right on known input,
+the sweeps run the settings they say, and the ambiguous start really is ambiguous."""
+
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+import pytest
+import torch
+
+matplotlib.use("Agg")
+
+from dp_lab import studies, viz  # noqa: E402
+from dp_lab.config import TrainConfig, UnetConfig, get_preset, replace  # noqa: E402
+from dp_lab.policy import DiffusionPolicy  # noqa: E402
+from dp_lab.regression import RegressionPolicy, train_regression  # noqa: E402
+from dp_lab.sim.envs import format_obs, reset_seeded  # noqa: E402
+from dp_lab.sim.experts import ROT_SCALE, down_frame  # noqa: E402
+from dp_lab.sim.rollout import action_change, run_rollout  # noqa: E402
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample" / "image.hdf5"
+TINY = dict(unet=UnetConfig(down_dims=(16, 32), diffusion_step_embed_dim=16))
+LIFT_SHAPES = {"action": 7, "object": 10, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
+
+
+def tiny_lift_policy():
+    torch.manual_seed(0)
+    return DiffusionPolicy(replace(get_preset("lift_lowdim"), **TINY), LIFT_SHAPES).eval()
+
+
+def mat_to_quat_xyzw(R):
+    from robosuite.utils.transform_utils import mat2quat
+    return mat2quat(R)
+
+
+# --- measures --------------------------------------------------------------------------------------
+
+def test_action_change_measures_arm_jumps_and_ignores_the_gripper():
+    still = np.zeros((10, 7))
+    assert action_change(still) == 0.0
+    flip = np.zeros((5, 7))
+    flip[::2, 0] = 1.0       # dx alternates 1, 0, 1, 0, 1: every step changes by 1
+    flip[:, 6] = [-1, 1, -1, 1, -1]  # gripper jumps: not counted
+    assert action_change(flip) == pytest.approx(1.0)
+    assert action_change(np.zeros((1, 7))) == 0.0
+    with pytest.raises(ValueError, match=r"\(T, D_a\)"):
+        action_change(np.zeros(7))
+
+
+def test_chunk_yaw_turns_sums_the_z_rotation():
+    a = np.zeros((2, 16, 7))
+    a[0, :, 5] = 0.1
+    a[1, :4, 5] = -1.0
+    np.testing.assert_allclose(studies.chunk_yaw_turns(a), [16 * 0.1 * ROT_SCALE, -4 * ROT_SCALE])
+    with pytest.raises(ValueError, match="N, T_p"):
+        studies.chunk_yaw_turns(np.zeros((16, 7)))
+
+
+def stack_obs(cube_yaw, heading, hand_yaw=0.0):
+    cube_q = mat_to_quat_xyzw(np.array([[np.cos(cube_yaw), -np.sin(cube_yaw), 0],
+                                        [np.sin(cube_yaw), np.cos(cube_yaw), 0], [0, 0, 1]]))
+    return {"robot0_eef_quat": mat_to_quat_xyzw(down_frame(hand_yaw)), "cubeA_quat": cube_q,
+            "cubeA_pos": np.zeros(3), "cubeB_pos": 0.1 * np.array([np.cos(heading), np.sin(heading), 0.0])}
+
+
+def test_grasp_ambiguity_is_a_tie_at_45_degrees_and_clear_along_a_face():
+    # cubeA turned 45 deg, cubeB straight ahead: turning the hand 45 deg left or right is equally good
+    tie = studies.grasp_ambiguity(stack_obs(cube_yaw=np.pi / 4, heading=0.0))
+    assert tie["gap"] == pytest.approx(0.0, abs=1e-6)
+    assert sorted(np.rad2deg(tie["turns"])) == pytest.approx([-45.0, 45.0], abs=1e-4)
+    # cubeA square to the hand, cubeB straight ahead: no turn is best, by the full score
+    clear = studies.grasp_ambiguity(stack_obs(cube_yaw=0.0, heading=0.0))
+    assert clear["gap"] == pytest.approx(1.0, abs=1e-6)
+    assert clear["turns"][0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_find_ambiguous_start_returns_a_real_near_tie(stack_env):
+    seed, amb = studies.find_ambiguous_start(stack_env)
+    again = studies.grasp_ambiguity(format_obs(reset_seeded(stack_env, seed)))
+    assert again == amb
+    a, b = amb["turns"]
+    assert amb["gap"] <= 0.02 and a * b < 0 and min(abs(a), abs(b)) >= np.deg2rad(25)
+    with pytest.raises(ValueError, match="widen max_gap"):
+        studies.find_ambiguous_start(stack_env, seeds=range(5), max_gap=0.0)
+
+
+# --- rollouts and sweeps ---------------------------------------------------------------------------
+
+def test_rollout_records_executed_actions_and_noise_seed_changes_the_samples(lift_env):
+    policy = tiny_lift_policy()
+    a = run_rollout(lift_env, policy, seed=5, max_steps=10)
+    b = run_rollout(lift_env, policy, seed=5, max_steps=10)
+    c = run_rollout(lift_env, policy, seed=5, max_steps=10, noise_seed=123)
+    assert a["actions"].shape == (10, 7)
+    np.testing.assert_array_equal(a["actions"], b["actions"])  # an episode replays exactly
+    assert not np.allclose(a["actions"], c["actions"])          # other noise, other samples
+    assert a["action_change"] == pytest.approx(action_change(a["actions"]))
+
+
+def test_sweeps_run_each_setting_on_the_same_seeds():
+    policy = tiny_lift_policy()
+    rows = studies.horizon_study(policy, "Lift", action_steps=(1, 15), episodes=2, seed_start=7, max_steps=15,
+                                 progress=False)
+    assert [r["n_action_steps"] for r in rows] == [1, 15]
+    assert [[e["seed"] for e in r["per_episode"]] for r in rows] == [[7, 8], [7, 8]]
+    assert policy.n_action_steps == 8  # the sweep puts the policy back as it was
+    with pytest.raises(ValueError, match=r"must be in \[1, 15\]"):
+        studies.horizon_study(policy, "Lift", action_steps=(16,), episodes=1)
+    rows = studies.inference_steps_study(policy, "Lift", steps=(1, 100), episodes=1, max_steps=8, progress=False)
+    assert [r["num_inference_steps"] for r in rows] == [1, 100]
+    assert rows[1]["inference_ms"] > 10 * rows[0]["inference_ms"]  # 100 U-Net passes against 1
+    fig = viz.plot_study(rows, "num_inference_steps", "DDIM steps", "inference_ms", "ms per chunk", log_x=True)
+    assert fig.axes[0].get_ylabel() == "success rate" and fig.axes[1].get_ylabel() == "ms per chunk"
+
+
+# --- the regression baseline -----------------------------------------------------------------------
+
+def test_regression_baseline_fits_the_demos(tmp_path):
+    import shutil
+    data = tmp_path / "image.hdf5"
+    shutil.copy(SAMPLE, data)
+    cfg = replace(get_preset("lift_lowdim"), train=TrainConfig(seed=0))
+    policy = train_regression(cfg, data, steps=300, progress=False)
+    from dp_lab.data.sampler import SequenceDataset, SequenceSampler
+    from dp_lab.train import open_replay_buffer
+    buf = open_replay_buffer(tmp_path / "image.zarr")
+    batch = torch.utils.data.default_collate(list(SequenceDataset(SequenceSampler(
+        buf, 16, 2, 8, keys=["action", *cfg.obs.lowdim_keys], obs_keys=list(cfg.obs.lowdim_keys)))))
+    with torch.no_grad():
+        mse = policy.compute_loss(batch).item()
+        target = policy.normalizers["action"].normalize(batch["action"])
+        zero_mse = (target - target.mean(dim=(0, 1))).pow(2).mean().item()
+    assert mse < 0.5 * zero_mse  # it learned more than the mean action
+    out = policy.predict_action({k: v[:3] for k, v in batch["obs"].items()})
+    assert out["action_pred"].shape == (3, 16, 7) and out["action"].shape == (3, 8, 7)
+    with pytest.raises(ValueError, match="low-dim obs only"):
+        RegressionPolicy(get_preset("lift_image"), {"action": 7})
+
+
+def test_modes_study_and_its_plot(stack_env):
+    seed, _ = studies.find_ambiguous_start(stack_env)
+    shapes = {"action": 7, "object": 23, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
+    cfg = replace(get_preset("stack_lowdim"), **TINY)
+    torch.manual_seed(0)
+    policy, baseline = DiffusionPolicy(cfg, shapes).eval(), RegressionPolicy(cfg, shapes).eval()
+    res = studies.modes_study(policy, baseline, n_samples=16, n_rollouts=2, rollout_steps=4, seed=seed)
+    assert res["seed"] == seed and len(res["samples_turn"]) == 16 and len(res["rollout_turns"]) == 2
+    assert len(set(np.round(res["samples_turn"], 9))) > 1  # independent noise per sample
+    fig = viz.plot_modes(res)
+    assert "yaw turn" in fig.axes[0].get_xlabel()
