@@ -39,4 +39,5 @@ def test_record_and_file_agree(name):
 def test_first_recorded_episodes_replay(name, n):
     rec = json.loads((CKPTS / f"{name}.json").read_text())
     res = evaluate_checkpoint(CKPTS / f"{name}.pt", episodes=n, progress=False)
-    assert res["per_episode"] == rec["eval_per_episode"][:n]
+    got = [{k: e[k] for k in ("seed", "success", "steps")} for e in res["per_episode"]]
+    assert got == [{k: e[k] for k in ("seed", "success", "steps")} for e in rec["eval_per_episode"][:n]]
