@@ -13,6 +13,7 @@ first use, so ``python -m dp_lab states-to-obs`` and its workers don't pay for i
 from __future__ import annotations
 
 from .runtime import FAST, lazy_attributes
+from . import robots as _robots  # noqa: F401  registers MyCobot with robosuite, now or when it loads
 
 __version__ = "0.1.0"
 

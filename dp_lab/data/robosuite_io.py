@@ -239,17 +239,16 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     clean actions as labels; then ``states`` no longer follow from replaying ``actions``.
     Returns {"path", "seeds", "attempts", "successes", "steps"}.
     """
-    from robosuite import load_composite_controller_config
     from tqdm.auto import tqdm
 
-    from ..sim.envs import make_env
+    from ..sim.envs import default_controller_config, make_env
     from ..sim.experts import make_expert, run_episode
 
     if n_demos < 1:
         raise ValueError(f"n_demos must be >= 1, got {n_demos}")
     max_steps = max_steps or {"Lift": 150, "Stack": 300}.get(task, 300)
     max_attempts = max_attempts or 2 * n_demos + 10
-    controller = load_composite_controller_config(robot=robot)
+    controller = default_controller_config(robot)
     env_info = {"env_name": task, "robots": robot, "controller_configs": controller, "control_freq": 20}
     # (the noise level is recorded in data.attrs["dp_lab_action_noise"] below)
     env = make_env(task, robot=robot, controller_configs=controller, control_freq=20)
@@ -266,7 +265,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
             if action_noise > 0:
                 wrapped.noise_rng = np.random.default_rng([0xD1A7, seed])
             with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
-                ep = run_episode(wrapped, make_expert(task), seed, max_steps=max_steps)
+                ep = run_episode(wrapped, make_expert(task, robot=robot), seed, max_steps=max_steps)
             kept.append(bool(ep["success"]))  # solved at the last step, not just at some step
             if ep["success"]:
                 seeds.append(seed)

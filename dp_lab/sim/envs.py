@@ -39,8 +39,8 @@ import traceback
 import numpy as np
 
 __all__ = ["TRAIN_SEEDS_START", "EVAL_SEEDS_START", "train_seed", "eval_seed", "version_problem",
-           "check_versions", "configure_gl", "make_env", "apply_render_settings", "reset_seeded",
-           "reset_from_xml", "without_multisampling", "camera_names_of", "format_obs"]
+           "check_versions", "configure_gl", "make_env", "default_controller_config", "apply_render_settings",
+           "reset_seeded", "reset_from_xml", "without_multisampling", "camera_names_of", "format_obs"]
 
 TRAIN_SEEDS_START = 0
 EVAL_SEEDS_START = 1_000_000
@@ -164,7 +164,22 @@ def _import_robosuite():
         if _is_gl_failure(exc):
             raise _gl_error(exc, "import robosuite (which imports mujoco)") from exc
         raise
+    from ..robots import register
+    register()  # MyCobot; usually done already by import dp_lab (see dp_lab.robots), idempotent
     return robosuite
+
+
+def default_controller_config(robot: str = "Panda") -> dict:
+    """The composite controller config dp_lab uses for ``robot``: robosuite's
+    ``load_composite_controller_config(robot=...)``, except for robots dp_lab adds, whose defaults
+    robosuite cannot find (it looks for ``default_<robot>.json`` in its own folder only and falls back
+    to a generic config): MyCobot gets ``dp_lab.robots.mycobot.load_controller_config()``."""
+    _import_robosuite()
+    if robot == "MyCobot":
+        from ..robots.mycobot import load_controller_config
+        return load_controller_config()
+    from robosuite import load_composite_controller_config
+    return load_composite_controller_config(robot=robot)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -189,6 +204,9 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
 
     The controller is robosuite 1.5's default for the robot (BASIC composite; Panda: OSC_POSE delta,
     action (7,) = [dx, dy, dz, dax, day, daz, gripper] in [-1, 1], gripper -1 open / +1 close).
+    ``robot="MyCobot"`` (dp_lab's myCobot 280, :mod:`dp_lab.robots.mycobot`) takes the same action;
+    its default is :func:`default_controller_config`, and a controller config for a number of arm
+    joints other than its 6 raises ValueError.
     ``hard_reset=False``: a hard reset rebuilds the model and render context (~2 s a reset), a soft
     one takes milliseconds. ``seed=0`` by default, so what robosuite draws while building (Lift's cube
     size) is the same in every process; per-episode randomness comes from :func:`reset_seeded`.

@@ -17,6 +17,8 @@ Phases (``expert.phase``), in order:
     Stack:  approach -> descend -> grasp -> lift -> transport -> place -> release -> retreat  (~115)
 
 A failed grasp (the cube stays on the table while the hand rises) goes back to ``approach``.
+:class:`MyCobotLiftExpert` is Lift on dp_lab's myCobot 280 (``make_expert("Lift", robot="MyCobot")``):
+the same phases and action, fitted to a 6-joint arm with a 280 mm reach.
 ``expert.done`` turns True when the last phase is complete.
 
 Demos should not all look the same, so each episode draws from its ``rng``: the approach speed and
@@ -35,7 +37,7 @@ import numpy as np
 
 from .envs import reset_seeded
 
-__all__ = ["LiftExpert", "StackExpert", "make_expert", "run_episode", "expert_rng", "PHASES"]
+__all__ = ["LiftExpert", "StackExpert", "MyCobotLiftExpert", "make_expert", "run_episode", "expert_rng", "PHASES"]
 
 PHASES = ("approach", "descend", "grasp", "lift", "transport", "place", "release", "retreat")
 
@@ -312,11 +314,68 @@ class StackExpert(_PickExpert):
         raise AssertionError(f"unknown phase {self.phase!r}")  # pragma: no cover
 
 
+class MyCobotLiftExpert(LiftExpert):
+    """Scripted Lift for the myCobot 280 (``robots="MyCobot"``, see :mod:`dp_lab.robots.mycobot`).
+
+    The same phases and per-episode style as :class:`LiftExpert`, fitted to a 6-joint arm with a
+    280 mm reach:
+
+    * Grasp yaw: pointing down, the hand turns about the vertical with J6 alone (the flange axis),
+      and J6 stops at +-180 deg. Of the cube's four faces within 75 deg of the hand's heading, the
+      expert picks (at random, for varied demos) among those J6 reaches with 20 deg to spare.
+    * Lower approach and lift heights (0.05-0.09 m and 0.06-0.10 m): the grip site, pointing down,
+      reaches only about 0.17 m above the table over the cube.
+    * A slower descent near the cube: the fingers have 9 mm to spare on each side of a 44 mm cube.
+
+    Gripper geometry (measured): ``robot0_eef_pos`` is the grip site between the finger pads, the
+    fingers close along the hand's y axis, and the hand frame pointing down is
+    ``Rz(yaw) @ diag(1, -1, -1)``, as on the Panda, so the action law is the same.
+    """
+
+    J6_LIMIT = np.pi           # rad, the URDF's joint6 range is +-pi
+    J6_MARGIN = np.deg2rad(20)
+
+    def reset(self, obs: dict, rng: np.random.Generator) -> None:
+        super().reset(obs, rng)
+        # drawn after the shared style, so the shared draws are the same as LiftExpert's for a seed
+        self.approach_height = rng.uniform(0.05, 0.09)
+        self.lift_height = rng.uniform(0.06, 0.10)
+
+    def _choose_yaw(self, obs: dict, rng: np.random.Generator) -> float:
+        cube_yaw = yaw_of(quat_to_mat(obs["cube_quat"]))
+        hand_yaw = yaw_of(quat_to_mat(obs["robot0_eef_quat"]))
+        j6 = float(obs["robot0_joint_pos"][5])
+        options = cube_grasp_yaws(cube_yaw, hand_yaw, max_turn=np.deg2rad(75))
+        # J6's axis points down along the tool when the hand does, so turning the hand's heading by
+        # +d turns J6 by -d.
+        reachable = [a for a in options if abs(j6 - (a - hand_yaw)) <= self.J6_LIMIT - self.J6_MARGIN]
+        if not reachable:  # cannot happen from the start pose (J6 near 0); the nearest face, then
+            reachable = options[:1]
+        return float(rng.choice(reachable))
+
+    def _action(self, obs: dict, target_pos: np.ndarray, gripper: float, speed: float | None = None) -> np.ndarray:
+        if self.phase == "descend":  # at most 0.5 cm a step in the last 2 cm above the grasp point
+            dz = abs(float(target_pos[2] - obs["robot0_eef_pos"][2]))
+            speed = min(self.speed if speed is None else speed, 0.1 + 10 * dz)
+        return super()._action(obs, target_pos, gripper, speed=speed)
+
+
 _EXPERTS = {"Lift": LiftExpert, "Stack": StackExpert}
+# Robots with experts of their own: (task, robot) -> expert. Any other robot gets _EXPERTS[task].
+_ROBOT_EXPERTS = {("Lift", "MyCobot"): MyCobotLiftExpert}
 
 
-def make_expert(task: str, **kwargs) -> _PickExpert:
-    """The scripted expert for ``task`` ("Lift" or "Stack")."""
+def make_expert(task: str, robot: str | None = None, **kwargs) -> _PickExpert:
+    """The scripted expert for ``task`` ("Lift" or "Stack") on ``robot``.
+
+    ``robot=None`` or "Panda" (or any robot without an expert of its own) gives the Panda-tuned
+    :class:`LiftExpert` / :class:`StackExpert`; ``robot="MyCobot"`` gives :class:`MyCobotLiftExpert`.
+    """
+    if (task, robot) in _ROBOT_EXPERTS:
+        return _ROBOT_EXPERTS[(task, robot)](**kwargs)
+    if any(r == robot for _, r in _ROBOT_EXPERTS):
+        tasks = [t for t, r in _ROBOT_EXPERTS if r == robot]
+        raise ValueError(f"make_expert: no scripted {task!r} expert for robot {robot!r}; it has: {', '.join(tasks)}.")
     if task not in _EXPERTS:
         raise ValueError(f"make_expert: no scripted expert for task {task!r}; there are: {', '.join(_EXPERTS)}.")
     return _EXPERTS[task](**kwargs)
