@@ -136,7 +136,9 @@ def cmd_study(a: argparse.Namespace) -> int:
         out["baseline"] = {"steps": a.baseline_steps, "train_seconds": baseline.train_seconds, "dataset": a.dataset}
         fig = viz.plot_modes(out)
     rows = out if isinstance(out, list) else [out]
-    record = {"study": a.which, "checkpoint": a.checkpoint, "task": task, "rows": rows}
+    import shlex
+    record = {"study": a.which, "command": "python -m dp_lab " + shlex.join(sys.argv[1:]),
+              "checkpoint": a.checkpoint, "task": task, "rows": rows}
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(record, indent=2))
     fig.savefig(a.plot, dpi=120, bbox_inches="tight")

@@ -218,6 +218,10 @@ PRESETS: dict[str, Config] = {
                          horizon=HorizonConfig(n_action_steps=4),
                          obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
                          train=TrainConfig(batch_size=64, num_steps=2000, warmup_steps=100), name="lift_image"),
+    # Lift on dp_lab's myCobot 280 (dp_lab.robots): the lift_lowdim recipe on the other robot.
+    "mycobot_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                             train=TrainConfig(num_steps=2000), data=DataConfig(task="Lift", robot="MyCobot"),
+                             name="mycobot_lowdim"),
     # Stack from low-dim obs (both cubes' poses and the gripper): the lift_lowdim network, trained twice
     # as long, since a Stack demo is twice as long and has four stages.
     "stack_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),

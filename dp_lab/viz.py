@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["image_grid", "plot_horizons", "plot_compression", "plot_metrics", "plot_study", "plot_modes",
-           "plot_chunks", "plot_failure_phases"]
+           "plot_chunks", "plot_failure_phases", "plot_workspace"]
 
 
 def image_grid(images, ncols: int = 5, titles=None, size: float = 1.8):
@@ -204,3 +204,41 @@ def plot_failure_phases(results: dict[str, dict], ax=None):
     ax.set_ylabel("failed episodes")
     ax.legend(fontsize=7)
     return ax
+
+
+def plot_workspace(ws: dict, cube_range: float = 0.03, down_deg: float = 15.0, axes=None):
+    """Top and side views of where a robot's grip site can reach, from ``reachable_workspace()``.
+
+    Grey: any configuration; coloured: those with the gripper within ``down_deg`` of pointing down
+    (what a top-down grasp needs), coloured by the Jacobian's condition number (log scale; high:
+    near a singularity, where equal hand motions need very unequal joint motions). The table top
+    and the square where Lift places the cube (+-``cube_range`` m) are drawn. Returns the axes.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(10, 4))
+    p = ws["points"]
+    down = np.rad2deg(ws["down_angle"]) < down_deg
+    views = [(0, 1, "x (m)", "y (m)", "top view"), (0, 2, "x (m)", "z (m)", "side view")]
+    for ax, (i, j, xl, yl, title) in zip(axes, views):
+        ax.scatter(p[:, i], p[:, j], s=1, color="0.8", label="reachable")
+        sc = ax.scatter(p[down, i], p[down, j], s=4, c=ws["jacobian_cond"][down], cmap="viridis", norm=LogNorm(),
+                        label=f"pointing down (within {down_deg:g} deg)")
+        ax.plot(ws["base"][i], ws["base"][j], "k^", ms=9, label="base")
+        if j == 1:
+            tx, ty = ws["table_x"], ws["table_y"]
+            ax.plot([tx[0], tx[1], tx[1], tx[0], tx[0]], [ty[0], ty[0], ty[1], ty[1], ty[0]], "k-", lw=1, label="table")
+            r = cube_range
+            ax.plot([-r, r, r, -r, -r], [-r, -r, r, r, -r], "r-", lw=1.5, label="cube placements")
+        else:
+            ax.axhline(ws["table_z"], color="k", lw=1, label="table top")
+            ax.plot([-cube_range, cube_range], [ws["table_z"] + 0.02] * 2, "r-", lw=3, label="cube")
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_title(title, fontsize=9)
+        ax.set_aspect("equal")
+    axes[0].legend(fontsize=7, loc="upper left", markerscale=3)
+    plt.colorbar(sc, ax=axes, label="Jacobian condition number", shrink=0.8)
+    return axes

@@ -250,3 +250,57 @@ def test_reachable_workspace_covers_the_cube_and_stays_within_reach():
     assert w["table_z"] == 0.8
     with pytest.raises(ValueError, match="positive int"):
         reachable_workspace(n=0)
+
+
+# --- teleoperation, and the workspace's shape --------------------------------------------------------
+
+def test_keyboard_like_expert_presses_one_key_at_a_time():
+    from dp_lab.robots.teleop import KeyboardLikeExpert
+
+    class Fixed:
+        phase, done = "approach", False
+
+        def __init__(self, actions):
+            self.actions = iter(actions)
+
+        def reset(self, obs, rng):
+            pass
+
+        def act(self, obs):
+            return next(self.actions)
+
+    kb = KeyboardLikeExpert(Fixed([np.array([0.3, -0.7, 0.1, 0.0, 0.0, 0.4, 1.0]),
+                                   np.array([0.05, 0.0, 0.02, 0.0, 0.0, -0.3, -1.0]),
+                                   np.array([0.0, 0.0, 0.01, 0.0, 0.0, 0.05, -1.0])]), pos_step=0.2, rot_step=0.2)
+    a, b, c = kb.act({}), kb.act({}), kb.act({})
+    np.testing.assert_allclose(a, [0, -0.2, 0, 0, 0, 0, 1.0])    # the biggest axis, one step; no turn
+    np.testing.assert_allclose(b, [0, 0, 0, 0, 0, -0.2, -1.0])   # translations under half a step: turn
+    np.testing.assert_allclose(c, [0, 0, 0, 0, 0, 0, -1.0])      # nothing big enough: no key
+    assert kb.phase == "approach"  # the expert's state shows through
+    with pytest.raises(ValueError, match="steps must be > 0"):
+        KeyboardLikeExpert(Fixed([]), pos_step=0)
+
+
+def test_teleop_runs_robosuites_keyboard_demo_with_our_controller(monkeypatch):
+    import runpy
+    import sys as _sys
+
+    from dp_lab.robots import teleop
+    seen = {}
+    monkeypatch.setattr(runpy, "run_module", lambda name, run_name: seen.update(name=name, argv=list(_sys.argv)))
+    monkeypatch.setattr(_sys, "argv", list(_sys.argv))
+    teleop.main(["--robot", "MyCobot"])
+    assert seen["name"] == "robosuite.demos.demo_device_control"
+    argv = seen["argv"]
+    assert argv[argv.index("--robots") + 1] == "MyCobot" and argv[argv.index("--device") + 1] == "keyboard"
+    assert argv[argv.index("--controller") + 1].endswith("default_mycobot.json")
+
+
+def test_workspace_orientation_and_conditioning():
+    from dp_lab.robots.mycobot import reachable_workspace
+    ws = reachable_workspace(400, seed=1)
+    assert ws["down_angle"].shape == ws["jacobian_cond"].shape == (400,)
+    assert np.all((ws["down_angle"] >= 0) & (ws["down_angle"] <= np.pi))
+    assert np.all(ws["jacobian_cond"] >= 1.0)
+    # pointing down is rare among uniform joint samples, but reachable
+    assert 0 < (ws["down_angle"] < np.deg2rad(30)).mean() < 0.2

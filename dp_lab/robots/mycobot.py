@@ -290,6 +290,9 @@ def reachable_workspace(n: int = 5000, seed: int = 0, table_length: float = 0.8,
             base: (3,) the base position in the world
             table_x, table_y: (2,) the table top's extents (m); table_z: its height (m)
             joint_limits: (6, 2) (rad)
+            down_angle: (n,) angle (rad) between the gripper's axis and straight down
+            jacobian_cond: (n,) condition number of the grip site's 6x6 Jacobian (1 is best;
+                large means some hand motions need very large joint motions: near a singularity)
     """
     import mujoco
     from robosuite.models.bases import NullMount
@@ -312,12 +315,20 @@ def reachable_workspace(n: int = 5000, seed: int = 0, table_length: float = 0.8,
 
     rng = np.random.default_rng(seed)
     qpos = rng.uniform(limits[:, 0], limits[:, 1], size=(n, N_JOINTS))
-    points = np.empty((n, 3))
+    points, down, cond = np.empty((n, 3)), np.empty(n), np.empty(n)
+    jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    dofs = np.array([model.jnt_dofadr[j] for j in arm])
     for i, q in enumerate(qpos):
         data.qpos[qadr] = q
         mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
         points[i] = data.site_xpos[site]
+        tool_axis = data.site_xmat[site].reshape(3, 3)[:, 2]  # pointing down: (0, 0, -1)
+        down[i] = np.arccos(np.clip(-tool_axis[2], -1.0, 1.0))
+        mujoco.mj_jacSite(model, data, jacp, jacr, site)
+        sv = np.linalg.svd(np.vstack([jacp[:, dofs], jacr[:, dofs]]), compute_uv=False)
+        cond[i] = sv[0] / max(sv[-1], 1e-12)
     return dict(points=points, qpos=qpos, above_table=points[:, 2] > TABLE_TOP_Z, base=base,
                 table_x=np.array([-table_length / 2, table_length / 2]),
                 table_y=np.array([-table_width / 2, table_width / 2]), table_z=TABLE_TOP_Z,
-                joint_limits=limits)
+                joint_limits=limits, down_angle=down, jacobian_cond=cond)

@@ -1,0 +1,83 @@
+"""Write a shipped checkpoint's JSON record from its training run and its measured evaluation.
+
+    python tools/make_record.py --name stack_lowdim --run outputs/runs/stack_lowdim \
+        --eval outputs/runs/stack_lowdim/eval.json --dataset outputs/stack200/image.zarr \
+        --data-commands "python -m dp_lab collect ..." "..." --train-command "..." --export-command "..." \
+        --note "..."
+
+Every number in the record is read from the run (checkpoint meta, metrics) or from the eval JSON that
+``python -m dp_lab eval --json`` wrote; nothing is typed in by hand.
+"""
+
+import argparse
+import json
+import platform
+from pathlib import Path
+
+import h5py
+import torch
+
+HARDWARE = "2-core Intel Xeon CPU (AVX-512), 24 GB, no GPU; torch {torch}, mujoco {mujoco}, robosuite {robosuite}"
+EVAL_KEYS = ("success_rate", "successes", "episodes", "ci95", "seed_start", "mean_steps", "mean_steps_success",
+             "mean_action_change", "sampler", "num_inference_steps", "n_action_steps", "episodes_per_minute",
+             "inference_ms", "failure_phases")
+
+
+def data_summary(demo_hdf5: Path) -> dict:
+    with h5py.File(demo_hdf5) as f:
+        demos = [f["data"][k] for k in f["data"]]
+        seeds = sorted(int(d.attrs["seed"]) for d in demos)
+        return {"demos": len(demos), "demo_seeds": f"{seeds[0]}-{seeds[-1]} ({len(seeds)} successful attempts)",
+                "steps": int(sum(d["actions"].shape[0] for d in demos)),
+                "action_noise": float(f["data"].attrs.get("dp_lab_action_noise", 0.0)),
+                "env": str(f["data"].attrs["env"]), "robot": json.loads(f["data"].attrs["env_info"])["robots"]}
+
+
+def main() -> None:
+    import mujoco
+    import robosuite
+
+    p = argparse.ArgumentParser()
+    p.add_argument("--name", required=True)
+    p.add_argument("--run", required=True, type=Path)
+    p.add_argument("--eval", required=True, type=Path)
+    p.add_argument("--demo", required=True, type=Path, help="the demo.hdf5 the data came from")
+    p.add_argument("--data-commands", nargs="+", required=True)
+    p.add_argument("--train-command", required=True)
+    p.add_argument("--export-command", required=True)
+    p.add_argument("--note", default="")
+    a = p.parse_args()
+
+    ckpt = torch.load(a.run / "checkpoint.pt", weights_only=True, map_location="cpu")
+    meta = ckpt["meta"]
+    ev = json.loads(a.eval.read_text())
+    shipped = Path("data/checkpoints") / f"{a.name}.pt"
+    exported = torch.load(shipped, weights_only=True)
+    rec = {
+        "checkpoint": str(shipped), "config": ckpt["config"]["name"],
+        "weights": "EMA, fp16 (python -m dp_lab export)",
+        "data": {**data_summary(a.demo), "train_episodes": meta.get("train_episodes"),
+                 "val_episodes": meta.get("val_episodes"), "commands": a.data_commands},
+        "train_command": a.train_command, "export_command": a.export_command,
+        "train": {"steps": int(ckpt["step"]), "wall_seconds": round(float(meta["train_seconds"]), 1),
+                  "hardware": HARDWARE.format(torch=torch.__version__, mujoco=mujoco.__version__,
+                                              robosuite=robosuite.__version__),
+                  "note": a.note, "final_metrics": meta.get("metrics")},
+        "eval_command": f"python -m dp_lab eval --checkpoint {shipped} --episodes {ev['episodes']} "
+                        f"--json {a.name}_eval.json",
+        "eval": {k: ev[k] for k in EVAL_KEYS if k in ev},
+        "eval_machine": ev.get("machine", platform.processor()),
+        "eval_per_episode": ev["per_episode"],
+    }
+    if exported["config"]["horizon"] != ckpt["config"]["horizon"]:
+        rec["weights"] += f"; runs with T_a = {exported['config']['horizon']['n_action_steps']} by default"
+    if ev["n_action_steps"] != exported["config"]["horizon"]["n_action_steps"]:
+        raise SystemExit(f"{a.eval} was measured at T_a={ev['n_action_steps']}, the shipped copy runs "
+                         f"T_a={exported['config']['horizon']['n_action_steps']}")
+    out = shipped.with_suffix(".json")
+    out.write_text(json.dumps(rec, indent=2) + "\n")
+    print(f"{out}: {ev['successes']}/{ev['episodes']}")
+
+
+if __name__ == "__main__":
+    main()
