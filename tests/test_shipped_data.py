@@ -36,3 +36,22 @@ def test_demo_seed_0_regenerates_exactly(tmp_path):
     with h5py.File(out["path"]) as new, h5py.File(SAMPLE / "demo.hdf5") as old:
         np.testing.assert_allclose(new["data/demo_1/actions"][()], old["data/demo_1/actions"][()], atol=1e-9)
         np.testing.assert_allclose(new["data/demo_1/states"][()], old["data/demo_1/states"][()], atol=1e-6)
+
+
+def test_stack_lowdim_data_matches_its_record_and_its_checkpoint():
+    from dp_lab.checkpoint import load_policy
+    from dp_lab.data.replay_buffer import ReplayBuffer
+
+    d = SAMPLE.parent / "stack_lowdim"
+    rec = json.loads((d / "record.json").read_text())
+    buf = ReplayBuffer.open(d / "low_dim.zarr")
+    assert buf.n_episodes == rec["episodes"] and buf.n_steps == rec["steps"]
+    policy = load_policy(SAMPLE.parent / "checkpoints" / "stack_lowdim.pt")
+    for k in ("action", *policy.cfg.obs.lowdim_keys):
+        assert buf[k].shape[1] == policy.shapes[k]
+    # the checkpoint's action normalizer was fitted on (the training episodes of) this very data
+    lo, hi = buf["action"][:].min(0), buf["action"][:].max(0)
+    stats = policy.normalizers["action"]
+    assert np.all(stats.data_min.numpy() >= lo - 1e-3) and np.all(stats.data_max.numpy() <= hi + 1e-3)
+    size = sum(p.stat().st_size for p in (d / "low_dim.zarr").rglob("*") if p.is_file())
+    assert size < 8 * 2**20
