@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 __all__ = ["STUDY_SEEDS_START", "horizon_study", "inference_steps_study", "grasp_ambiguity",
-           "find_ambiguous_start", "chunk_yaw_turns", "modes_study"]
+           "find_ambiguous_start", "first_yaw_commands", "modes_study"]
 
 STUDY_SEEDS_START = 2_000_000
 AMBIGUOUS_SEEDS_START = 3_000_000  # where modes_study looks for a start the demos disagree on
@@ -153,18 +153,19 @@ def find_ambiguous_start(env, seeds: Sequence[int] | None = None, max_gap: float
                      f"{max_gap} of each other turning opposite ways by >= {min_turn_deg} deg; widen max_gap")
 
 
-def chunk_yaw_turns(action_pred: np.ndarray) -> np.ndarray:
-    """Yaw the hand is commanded to turn over each chunk (radians), ``action_pred`` (N, T_p, D_a).
+def first_yaw_commands(action_pred: np.ndarray, n_obs_steps: int) -> np.ndarray:
+    """The yaw command of each chunk's first executed action, ``action_pred`` (N, T_p, D_a) -> (N,).
 
-    OSC_POSE's action dim 5 is the z rotation, 0.5 rad per unit (:data:`dp_lab.sim.experts.ROT_SCALE`);
-    summed over the chunk it is how far, and which way, the chunk turns the hand. Returns (N,).
+    OSC_POSE's action dim 5 turns the hand about the vertical, +1 (left) to -1 (right) at full rate
+    (0.5 rad a step, :data:`dp_lab.sim.experts.ROT_SCALE`). The demos command the remaining turn,
+    clipped: ``clip(turn / 0.5, -1, 1)``, so the sign says which way a chunk sets off and a command
+    near +-1 says it means it. The first executed action is index T_o - 1 of the chunk.
     """
-    from .sim.experts import ROT_SCALE
-
     a = np.asarray(action_pred, dtype=np.float64)
-    if a.ndim != 3 or a.shape[2] < 6:
-        raise ValueError(f"chunk_yaw_turns: action_pred must be (N, T_p, D_a >= 6), got {a.shape}")
-    return a[:, :, 5].sum(axis=1) * ROT_SCALE
+    if a.ndim != 3 or a.shape[2] < 6 or not 1 <= n_obs_steps <= a.shape[1]:
+        raise ValueError(f"first_yaw_commands: action_pred must be (N, T_p >= T_o, D_a >= 6), got {a.shape} "
+                         f"with T_o={n_obs_steps}")
+    return a[:, n_obs_steps - 1, 5].copy()
 
 
 def modes_study(policy, baseline, task: str = "Stack", n_samples: int = 200, n_rollouts: int = 10,
@@ -174,17 +175,18 @@ def modes_study(policy, baseline, task: str = "Stack", n_samples: int = 200, n_r
     1. Finds a start (:func:`find_ambiguous_start`) where turning the hand left or right to grasp
        cubeA are equally good, unless ``seed`` is given.
     2. Open loop: ``n_samples`` chunks from that first observation (the history is two copies of it, as
-       in a rollout), each summarised by :func:`chunk_yaw_turns`; the baseline gives one chunk.
+       in a rollout), each summarised by :func:`first_yaw_commands`; the baseline gives one chunk.
     3. Closed loop: ``n_rollouts`` rollouts of ``rollout_steps`` steps from that start, each with its own
        diffusion noise, and the hand's yaw turn at the end; the baseline's rollout is deterministic.
 
-    Returns dict: seed, gap, demo_turns (the two good turns, rad), samples_turn (n_samples,) rad,
-    baseline_turn (rad), rollout_turns (n_rollouts,) rad, baseline_rollout_turn (rad), sample_seconds
-    (wall time of the batched sampling); all JSON-ready.
+    Returns dict: seed, gap, demo_turns (the two good turns, rad), demo_commands (the yaw command the
+    demos start each with, in [-1, 1]), sample_commands (n_samples,), baseline_command, rollout_turns
+    (n_rollouts,) rad, baseline_rollout_turn (rad), sample_seconds (wall time of the batched
+    sampling); all JSON-ready.
     """
     from .runtime import torch_threads
     from .sim.envs import format_obs, make_env, reset_seeded
-    from .sim.experts import wrap
+    from .sim.experts import ROT_SCALE, wrap
     from .sim.rollout import ObsHistory, run_rollout
 
     if task != "Stack":
@@ -216,7 +218,10 @@ def modes_study(policy, baseline, task: str = "Stack", n_samples: int = 200, n_r
             base_turn = wrap(_hand_yaw(format_obs(env._get_observations(force_update=True))) - start_yaw)
     finally:
         env.close()
+    t_o = policy.n_obs_steps
     return dict(seed=int(seed), gap=amb["gap"], demo_turns=amb["turns"],
-                samples_turn=chunk_yaw_turns(samples).tolist(), baseline_turn=float(chunk_yaw_turns(base)[0]),
+                demo_commands=[float(np.clip(t / ROT_SCALE, -1, 1)) for t in amb["turns"]],
+                sample_commands=first_yaw_commands(samples, t_o).tolist(),
+                baseline_command=float(first_yaw_commands(base, t_o)[0]),
                 rollout_turns=[float(t) for t in turns], baseline_rollout_turn=float(base_turn),
                 n_samples=int(n_samples), sample_seconds=sample_s, rollout_steps=int(rollout_steps))

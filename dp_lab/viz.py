@@ -119,38 +119,47 @@ def plot_study(rows: list[dict], x_key: str, x_label: str, y2_key: str, y2_label
     if y2_key == "inference_ms":
         ax2.set_yscale("log")
     handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
-    ax.legend(handles, [h.get_label() for h in handles], fontsize=7, loc="lower center")
+    ax.legend(handles, [h.get_label() for h in handles], fontsize=7, loc="lower left")
     ax.figure.tight_layout()
     return ax.figure
 
 
-def plot_modes(result: dict, ax=None):
-    """:func:`dp_lab.studies.modes_study`: the yaw turns the sampled chunks command at one ambiguous start.
+def plot_modes(result: dict, axes=None):
+    """:func:`dp_lab.studies.modes_study` at one start where the demos disagree; returns the figure.
 
-    A histogram of the diffusion policy's sampled chunks, ticks for its closed-loop rollouts, the two
-    turns the demos take from such a start, and the regression baseline's one answer. Returns the figure.
+    Left, open loop: the yaw command each sampled chunk starts with (histogram), the commands the
+    demos start the two good turns with, and the regression baseline's one answer. Right, closed
+    loop: how far the hand had turned after ``rollout_steps`` steps in each rollout, against the
+    two good turns and the baseline's rollout.
     """
     import matplotlib.pyplot as plt
 
-    ax = ax or plt.subplots(figsize=(6.5, 3.2))[1]
-    deg = np.rad2deg
-    ax.hist(deg(result["samples_turn"]), bins=40, color="tab:blue", alpha=0.7,
-            label=f"diffusion policy: {result['n_samples']} sampled chunks")
-    top = ax.get_ylim()[1]
-    ax.plot(deg(result["rollout_turns"]), np.full(len(result["rollout_turns"]), -0.04 * top), "|", ms=14,
-            color="tab:blue", label=f"diffusion policy: hand turn after {result['rollout_steps']} steps, "
-            f"{len(result['rollout_turns'])} rollouts")
-    for i, t in enumerate(result["demo_turns"]):
-        ax.axvline(deg(t), color="tab:green", ls=":", lw=2, label="the two equally good grasp turns" if i == 0 else None)
-    ax.axvline(deg(result["baseline_turn"]), color="tab:red", lw=2, label="MSE regression: its one chunk")
-    ax.plot([deg(result["baseline_rollout_turn"])], [-0.04 * top], "v", color="tab:red", ms=9,
-            label="MSE regression: hand turn in closed loop")
-    ax.set_xlabel("yaw turn of the hand (deg)")
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(11, 3.4))
+    ax = axes[0]
+    ax.hist(result["sample_commands"], bins=20, range=(-1.05, 1.05), color="tab:blue", alpha=0.7,
+            label=f"diffusion: {result['n_samples']} sampled chunks")
+    for i, c in enumerate(result["demo_commands"]):
+        ax.axvline(c, color="tab:green", ls=":", lw=2, label="demos, the two good turns" if i == 0 else None)
+    ax.axvline(result["baseline_command"], color="tab:red", lw=2, label="MSE regression: its one chunk")
+    ax.set_xlabel("yaw command of the first action (-1 turn right ... +1 turn left)")
     ax.set_ylabel("chunks")
-    ax.set_title(f"Stack, seed {result['seed']}: where the demos disagree", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.figure.tight_layout()
-    return ax.figure
+    ax.set_title(f"Stack, seed {result['seed']}: open loop", fontsize=9)
+    ax.legend(fontsize=7, loc="upper center")
+    ax = axes[1]
+    deg = np.rad2deg
+    turns = deg(result["rollout_turns"])
+    ax.plot(turns, np.arange(len(turns)), "o", color="tab:blue", label="diffusion: one rollout each")
+    ax.plot([deg(result["baseline_rollout_turn"])], [-1], "v", color="tab:red", ms=9, label="MSE regression")
+    for i, t in enumerate(result["demo_turns"]):
+        ax.axvline(deg(t), color="tab:green", ls=":", lw=2, label="the two good turns" if i == 0 else None)
+    ax.axvline(0, color="0.7", lw=0.8)
+    ax.set_yticks([])
+    ax.set_xlabel(f"hand's yaw turn after {result['rollout_steps']} steps (deg)")
+    ax.set_title("closed loop, same start, different diffusion noise", fontsize=9)
+    ax.legend(fontsize=7, loc="upper center")
+    axes[0].figure.tight_layout()
+    return axes[0].figure
 
 
 def plot_chunks(rollout: dict, n_obs_steps: int, dims=(0, 1, 2, 6), names=("dx", "dy", "dz", "gripper"),

@@ -47,13 +47,12 @@ def test_action_change_measures_arm_jumps_and_ignores_the_gripper():
         action_change(np.zeros(7))
 
 
-def test_chunk_yaw_turns_sums_the_z_rotation():
+def test_first_yaw_commands_reads_the_first_executed_action():
     a = np.zeros((2, 16, 7))
-    a[0, :, 5] = 0.1
-    a[1, :4, 5] = -1.0
-    np.testing.assert_allclose(studies.chunk_yaw_turns(a), [16 * 0.1 * ROT_SCALE, -4 * ROT_SCALE])
+    a[0, 1, 5], a[1, 1, 5], a[:, 0, 5] = 0.7, -1.0, 0.3  # index 0 is the past step: not executed
+    np.testing.assert_allclose(studies.first_yaw_commands(a, n_obs_steps=2), [0.7, -1.0])
     with pytest.raises(ValueError, match="N, T_p"):
-        studies.chunk_yaw_turns(np.zeros((16, 7)))
+        studies.first_yaw_commands(np.zeros((16, 7)), 2)
 
 
 def stack_obs(cube_yaw, heading, hand_yaw=0.0):
@@ -144,7 +143,8 @@ def test_modes_study_and_its_plot(stack_env):
     torch.manual_seed(0)
     policy, baseline = DiffusionPolicy(cfg, shapes).eval(), RegressionPolicy(cfg, shapes).eval()
     res = studies.modes_study(policy, baseline, n_samples=16, n_rollouts=2, rollout_steps=4, seed=seed)
-    assert res["seed"] == seed and len(res["samples_turn"]) == 16 and len(res["rollout_turns"]) == 2
-    assert len(set(np.round(res["samples_turn"], 9))) > 1  # independent noise per sample
+    assert res["seed"] == seed and len(res["sample_commands"]) == 16 and len(res["rollout_turns"]) == 2
+    assert len(set(np.round(res["sample_commands"], 9))) > 1  # independent noise per sample
+    assert res["demo_commands"] == [float(np.clip(t / ROT_SCALE, -1, 1)) for t in res["demo_turns"]]
     fig = viz.plot_modes(res)
-    assert "yaw turn" in fig.axes[0].get_xlabel()
+    assert "yaw command" in fig.axes[0].get_xlabel() and "yaw turn" in fig.axes[1].get_xlabel()
