@@ -15,7 +15,7 @@ from dp_lab.checkpoint import load_policy
 from dp_lab.evaluate import evaluate_checkpoint
 
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
-NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "mycobot_lowdim"]
+NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -35,7 +35,8 @@ def test_record_and_file_agree(name):
     assert policy.cfg.name == name and not policy.training
 
 
-@pytest.mark.parametrize("name,n", [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("mycobot_lowdim", 3)])
+@pytest.mark.parametrize("name,n", [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_image", 1),
+                                    ("mycobot_lowdim", 3)])
 def test_first_recorded_episodes_replay(name, n):
     rec = json.loads((CKPTS / f"{name}.json").read_text())
     res = evaluate_checkpoint(CKPTS / f"{name}.pt", episodes=n, progress=False)
