@@ -74,10 +74,14 @@ def open_replay_buffer(dataset: str | _os.PathLike, progress: bool = True):
     path = _Path(dataset)
     if path.suffix in (".hdf5", ".h5"):
         cache = path.with_suffix(".zarr")
-        if not cache.exists():
+        st = path.stat()
+        source = {"file": path.name, "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+        stamp = cache / "dp_lab_source.json"  # which hdf5 the cache was made from: a rewritten one is re-cached
+        if not cache.exists() or not stamp.exists() or _json.loads(stamp.read_text()) != source:
             if progress:
-                print(f"caching {path} as {cache} (first use only)")
-            hdf5_to_zarr(path, cache)
+                print(f"caching {path} as {cache} ({'first use' if not cache.exists() else 'the hdf5 changed'})")
+            hdf5_to_zarr(path, cache, overwrite=cache.exists())
+            stamp.write_text(_json.dumps(source))
         path = cache
     return ReplayBuffer.open(path)
 

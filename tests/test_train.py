@@ -178,3 +178,18 @@ def test_ddp_two_cpu_processes(buffer_path, tmp_path):
     rows = [json.loads(l) for l in (tmp_path / "ddp" / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["step"] == 4 and rows[-1]["world_size"] == 2
     assert load_checkpoint(tmp_path / "ddp" / "checkpoint.pt")["meta"]["world_size"] == 2
+
+
+def test_hdf5_cache_is_rebuilt_when_the_hdf5_changes(tmp_path):
+    """A notebook run in fast mode, then at full size, writes the same image.hdf5 twice: the cached
+    zarr must follow the file, not the first run."""
+    import shutil
+    import h5py
+
+    data = tmp_path / "image.hdf5"
+    shutil.copy(SAMPLE, data)
+    assert open_replay_buffer(data, progress=False).n_episodes == 5
+    with h5py.File(data, "a") as f:  # the "new run": fewer demos in the same file
+        del f["data/demo_5"]
+    assert open_replay_buffer(data, progress=False).n_episodes == 4
+    assert open_replay_buffer(data, progress=False).n_episodes == 4  # and it is cached again
