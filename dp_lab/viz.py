@@ -218,7 +218,7 @@ def plot_failure_phases(results: dict[str, dict], ax=None):
 def plot_workspace(ws: dict, cube_range: float = 0.03, down_deg: float = 15.0, axes=None):
     """Top and side views of where a robot's grip site can reach, from ``reachable_workspace()``.
 
-    Grey: any configuration; coloured: those with the gripper within ``down_deg`` of pointing down
+    Grey: any configuration with the grip site above the table top; coloured: those with the gripper within ``down_deg`` of pointing down
     (what a top-down grasp needs), coloured by the Jacobian's condition number (log scale; high:
     near a singularity, where equal hand motions need very unequal joint motions). The table top
     and the square where Lift places the cube (+-``cube_range`` m) are drawn. Returns the axes.
@@ -228,12 +228,14 @@ def plot_workspace(ws: dict, cube_range: float = 0.03, down_deg: float = 15.0, a
 
     if axes is None:
         _, axes = plt.subplots(1, 2, figsize=(10, 4))
-    p = ws["points"]
-    down = np.rad2deg(ws["down_angle"]) < down_deg
+    keep = ws["above_table"]  # below the table top is not reachable in the scene
+    p = ws["points"][keep]
+    cond = ws["jacobian_cond"][keep]
+    down = np.rad2deg(ws["down_angle"][keep]) < down_deg
     views = [(0, 1, "x (m)", "y (m)", "top view"), (0, 2, "x (m)", "z (m)", "side view")]
     for ax, (i, j, xl, yl, title) in zip(axes, views):
         ax.scatter(p[:, i], p[:, j], s=1, color="0.8", label="reachable")
-        sc = ax.scatter(p[down, i], p[down, j], s=4, c=ws["jacobian_cond"][down], cmap="viridis", norm=LogNorm(),
+        sc = ax.scatter(p[down, i], p[down, j], s=4, c=cond[down], cmap="viridis", norm=LogNorm(),
                         label=f"pointing down (within {down_deg:g} deg)")
         ax.plot(ws["base"][i], ws["base"][j], "k^", ms=9, label="base")
         if j == 1:
@@ -248,6 +250,6 @@ def plot_workspace(ws: dict, cube_range: float = 0.03, down_deg: float = 15.0, a
         ax.set_ylabel(yl)
         ax.set_title(title, fontsize=9)
         ax.set_aspect("equal")
-    axes[0].legend(fontsize=7, loc="upper left", markerscale=3)
+    axes[0].legend(fontsize=7, loc="upper left")
     plt.colorbar(sc, ax=axes, label="Jacobian condition number", shrink=0.8)
     return axes
