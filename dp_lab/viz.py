@@ -209,7 +209,8 @@ def plot_failure_phases(results: dict[str, dict], ax=None):
     for i, (label, res) in enumerate(results.items()):
         counts = [res.get("failure_phases", {}).get(p, 0) for p in phases]
         ax.bar(x + i * width, counts, width, label=f"{label} ({sum(counts)} failed of {res['episodes']})")
-    ax.set_xticks(x + width * (len(results) - 1) / 2, [f"stuck at {p}" for p in phases])
+    ax.set_xticks(x + width * (len(results) - 1) / 2, phases)
+    ax.set_xlabel("furthest phase a failed episode reached")
     ax.set_ylabel("failed episodes")
     ax.legend(fontsize=7)
     return ax
