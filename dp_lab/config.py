@@ -226,10 +226,12 @@ PRESETS: dict[str, Config] = {
     # as long, since a Stack demo is twice as long and has four stages.
     "stack_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                            train=TrainConfig(num_steps=4000), data=DataConfig(task="Stack"), name="stack_lowdim"),
-    # Stack from the two cameras plus proprioception: the lift_image network on Stack data.
+    # Stack from the two cameras plus proprioception: the lift_image network on Stack data. 3,000 steps
+    # gave 68% (at T_a = 4); 6,000 gave 90%. T_a = 4 was chosen on study seeds, as for Lift.
     "stack_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                          horizon=HorizonConfig(n_action_steps=4),
                           obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
-                          train=TrainConfig(batch_size=64, num_steps=3000, warmup_steps=100),
+                          train=TrainConfig(batch_size=64, num_steps=6000, warmup_steps=100),
                           data=DataConfig(task="Stack"), name="stack_image"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
