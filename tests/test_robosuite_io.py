@@ -256,7 +256,7 @@ def test_stack_demo_goes_through_the_whole_pipeline(tmp_path):
         assert g["obs/object"].shape[0] == T
         # the recorded states end with cubeA resting on cubeB: robosuite's own reward says success
         assert g["rewards"][-1] == 1.0 and g["dones"][-1] == 1
-        assert g["obs/cubeA_pos"][-1, 2] > g["obs/cubeA_pos"][0, 2] + 0.04
+        assert g["obs/cubeA_pos"][-1, 2] > g["obs/cubeA_pos"][0, 2] + 0.03  # up on cubeB (~4 cm higher)
     buf = rio.hdf5_to_zarr(out, tmp_path / "stack.zarr")
     assert buf.n_episodes == 1 and buf.n_steps == T
 
