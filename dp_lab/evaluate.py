@@ -36,7 +36,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     """Evaluate ``checkpoint``'s EMA policy; returns the JSON-ready result (videos written, not returned)."""
     from .checkpoint import load_policy
     from .sim.envs import EVAL_SEEDS_START
-    from .sim.rollout import evaluate, without_videos
+    from .sim.rollout import camera_size_of, evaluate, without_videos
 
     policy = load_policy(checkpoint)
     policy.configure_inference(sampler=sampler, num_inference_steps=num_inference_steps,
@@ -44,12 +44,9 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     cfg = policy.cfg
     seed = EVAL_SEEDS_START if seed is None else seed
     n_video = min(video_episodes, episodes) if video else 0
-    sizes = {policy.shapes[k][0] for k in cfg.obs.image_keys}
-    if len(sizes) > 1:
-        raise ValueError(f"{checkpoint}: cameras of different sizes {sizes} are not supported by evaluate")
     with torch.no_grad():
         res = evaluate(policy, task=cfg.data.task, robot=cfg.data.robot, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
-                       camera_size=sizes.pop() if sizes else 84, video_episodes=n_video, progress=progress)
+                       camera_size=camera_size_of(policy), video_episodes=n_video, progress=progress)
     if video:
         save_video(res, video)
     out = without_videos(res)

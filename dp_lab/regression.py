@@ -85,8 +85,8 @@ def train_regression(cfg: Config, dataset: str | os.PathLike, steps: int = 2000,
     """
     from tqdm.auto import tqdm
 
-    from .data.sampler import SequenceDataset, SequenceSampler, split_episodes
-    from .train import open_replay_buffer, seed_everything
+    from .data.sampler import SequenceDataset, SequenceSampler
+    from .train import episode_rows, open_replay_buffer, seed_everything, split_ids
 
     gen = seed_everything(seed)
     buf = open_replay_buffer(dataset, progress=progress)
@@ -94,18 +94,13 @@ def train_regression(cfg: Config, dataset: str | os.PathLike, steps: int = 2000,
     missing = [k for k in keys if k not in buf]
     if missing:
         raise ValueError(f"dataset {buf.path} has no {missing}; it has {list(buf.keys)}")
-    val_ids = list(buf.attrs.get("val_episodes", [])) or list(split_episodes(buf.n_episodes, cfg.data.val_ratio,
-                                                                              seed=cfg.train.seed)[1])
-    train_ids = [i for i in range(buf.n_episodes) if i not in set(val_ids)]
+    train_ids, _ = split_ids(buf, cfg)
     hc = cfg.horizon
     sampler = SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps, episode_ids=train_ids, keys=keys,
                               obs_keys=list(cfg.obs.lowdim_keys))
     shapes = {k: int(buf[k].shape[1]) for k in keys}
     policy = RegressionPolicy(cfg, shapes)
-    ends = buf.episode_ends
-    starts = [0] + ends[:-1].tolist()
-    for k in keys:
-        data = torch.cat([torch.as_tensor(buf[k][starts[i]:ends[i]]) for i in train_ids]).float()
+    for k, data in episode_rows(buf, keys, train_ids).items():
         policy.normalizers[k].load_state_dict(MinMaxNormalizer.fit(data).state_dict())
     # every window once, in memory: low-dim windows are small
     all_windows = torch.utils.data.default_collate(list(SequenceDataset(sampler)))

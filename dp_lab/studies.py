@@ -37,11 +37,10 @@ def _sweep(policy, task: str, settings: list[dict], episodes: int, seed_start: i
            robot: str, progress: bool) -> list[dict]:
     """Evaluate ``policy`` once per setting (configure_inference kwargs) on the same seeds."""
     from .sim.envs import make_env
-    from .sim.rollout import camera_names_for, evaluate, without_videos
+    from .sim.rollout import camera_names_for, camera_size_of, evaluate, without_videos
 
     cams = camera_names_for(policy.obs_keys)
-    sizes = {policy.shapes[k][0] for k in getattr(policy.cfg.obs, "image_keys", ())}
-    size = sizes.pop() if sizes else 84
+    size = camera_size_of(policy)
     env = make_env(task, robot=robot, camera_names=cams, camera_size=size)
     saved = (policy.n_action_steps, getattr(policy, "_sampler", None), getattr(policy, "_inference_steps", None))
     rows = []

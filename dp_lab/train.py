@@ -86,6 +86,26 @@ def open_replay_buffer(dataset: str | _os.PathLike, progress: bool = True):
     return ReplayBuffer.open(path)
 
 
+def split_ids(buf, cfg) -> tuple[list[int], list[int]]:
+    """(train, val) episode ids of ``buf``: its own ``val_episodes`` if it has them, else a seeded split."""
+    from .data.sampler import split_episodes
+
+    val_ids = list(buf.attrs.get("val_episodes", []))
+    if not val_ids:
+        val_ids = list(split_episodes(buf.n_episodes, cfg.data.val_ratio, seed=cfg.train.seed)[1])
+    train_ids = [i for i in range(buf.n_episodes) if i not in set(val_ids)]
+    if not train_ids:
+        raise ValueError(f"dataset {buf.path}: no training episodes left after holding out {val_ids}")
+    return train_ids, val_ids
+
+
+def episode_rows(buf, keys, ids) -> dict:
+    """{key: (N, D) float tensor} of every step of episodes ``ids``: what the normalizers are fitted on."""
+    ends = buf.episode_ends
+    starts = [0] + ends[:-1].tolist()
+    return {k: torch.cat([torch.as_tensor(buf[k][starts[i]:ends[i]]) for i in ids]).float() for k in keys}
+
+
 def _dist():
     """(rank, world_size), initialising torch.distributed when launched by torchrun."""
     import torch.distributed as dist
@@ -143,7 +163,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
 
     from .checkpoint import load_checkpoint, save_checkpoint
     from .config import Config
-    from .data.sampler import SequenceDataset, SequenceSampler, split_episodes
+    from .data.sampler import SequenceDataset, SequenceSampler
     from .ema import EMA
     from .policy import DiffusionPolicy
 
@@ -162,13 +182,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     if missing:
         raise ValueError(f"dataset {buf.path} has no {missing}; the config wants obs keys {list(cfg.obs.keys)}. "
                          f"It has {list(buf.keys)}")
-    val_ids = list(buf.attrs.get("val_episodes", []))
-    if not val_ids:
-        _, val_ids = split_episodes(buf.n_episodes, cfg.data.val_ratio, seed=tc.seed)
-        val_ids = list(val_ids)
-    train_ids = [i for i in range(buf.n_episodes) if i not in set(val_ids)]
-    if not train_ids:
-        raise ValueError(f"dataset {buf.path}: no training episodes left after holding out {val_ids}")
+    train_ids, val_ids = split_ids(buf, cfg)
     keys = ["action", *cfg.obs.keys]
 
     def sampler(ids):
@@ -188,11 +202,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
 
     # -- model, optimiser, EMA ---------------------------------------------------------------
     policy = DiffusionPolicy(cfg, shapes)
-    ends = buf.episode_ends
-    starts = [0] + ends[:-1].tolist()
-    fit = {k: torch.cat([torch.as_tensor(buf[k][starts[i]:ends[i]]) for i in train_ids]).float()
-           for k in ("action",) + cfg.obs.lowdim_keys}
-    policy.fit_normalizers(fit)
+    policy.fit_normalizers(episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, train_ids))
     policy.to(device)
     opt = make_optimizer(policy.parameters(), tc)
     sched = make_lr_schedule(opt, tc.warmup_steps, tc.num_steps)

@@ -35,7 +35,7 @@ from ..runtime import torch_threads
 from .envs import EVAL_SEEDS_START, format_obs, make_env, reset_seeded
 
 __all__ = ["Policy", "ObsHistory", "run_rollout", "evaluate", "wilson_interval", "without_videos",
-           "stack_phase", "StackPhaseTracker", "STACK_PHASES", "DEFAULT_MAX_STEPS", "camera_names_for",
+           "stack_phase", "StackPhaseTracker", "STACK_PHASES", "DEFAULT_MAX_STEPS", "camera_names_for", "camera_size_of",
            "action_change"]
 
 DEFAULT_MAX_STEPS = {"Lift": 200, "Stack": 400}  # at 20 Hz: 10 s and 20 s; the experts need ~50 and ~115
@@ -68,6 +68,14 @@ class Policy(Protocol):
         Returns:
             ``{"action": (B, T_a, D_a), "action_pred": (B, T_p, D_a)}``, float, unnormalized env actions.
         """
+
+
+def camera_size_of(policy, default: int = 84) -> int:
+    """The square image size (pixels) ``policy`` was trained on; ``default`` for a low-dim policy."""
+    sizes = {policy.shapes[k][0] for k in getattr(policy.cfg.obs, "image_keys", ())}
+    if len(sizes) > 1:
+        raise ValueError(f"cameras of different sizes {sizes} are not supported by evaluation")
+    return sizes.pop() if sizes else default
 
 
 def camera_names_for(obs_keys: Sequence[str]) -> tuple[str, ...]:
