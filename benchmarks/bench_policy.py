@@ -23,7 +23,7 @@ from dp_lab.config import get_preset, with_overrides
 from dp_lab.data.sampler import SequenceDataset, SequenceSampler
 from dp_lab.policy import DiffusionPolicy
 from dp_lab.runtime import torch_threads
-from dp_lab.train import make_optimizer, open_replay_buffer
+from dp_lab.train import images_in_memory, make_optimizer, open_replay_buffer
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample" / "image.hdf5"
 
@@ -38,10 +38,11 @@ def build(preset: str, buf):
     return cfg, policy
 
 
-def train_rate(cfg, policy, buf, steps: int) -> float:
+def train_rate(cfg, policy, buf, steps: int, in_memory: dict | None = None) -> float:
+    """Samples/s of whole training steps (collate, loss, backward, AdamW), median over ``steps``."""
     ds = SequenceDataset(SequenceSampler(buf, cfg.horizon.horizon, cfg.horizon.n_obs_steps,
                                          cfg.horizon.n_action_steps, keys=["action", *cfg.obs.keys],
-                                         obs_keys=list(cfg.obs.keys)))
+                                         obs_keys=list(cfg.obs.keys), in_memory=in_memory))
     opt = make_optimizer(policy.parameters(), cfg.train)
     b = cfg.train.batch_size
     times = []
@@ -86,9 +87,15 @@ def main() -> None:
     for preset in ("lift_lowdim", "lift_image"):
         cfg, policy = build(preset, buf)
         n = sum(p.numel() for p in policy.parameters())
-        rate = train_rate(cfg, policy, buf, steps)
+        images = images_in_memory(buf, cfg.obs.image_keys, cfg.data.image_cache_mib, log=lambda *_: None)
+        rate = train_rate(cfg, policy, buf, steps, in_memory=images)
         print(f"\n{preset}: {n / 1e6:.2f}M parameters, batch {cfg.train.batch_size}")
-        print(f"  training        {rate:7.0f} samples/s  ({cfg.train.batch_size / rate:.2f} s per step, 2 threads)")
+        print(f"  training        {rate:7.0f} samples/s  ({cfg.train.batch_size / rate:.2f} s per step, 2 threads"
+              + (", images in RAM as train() holds them)" if images else ")"))
+        if images:
+            lazy = train_rate(cfg, policy, buf, steps)
+            print(f"  training        {lazy:7.0f} samples/s  ({cfg.train.batch_size / lazy:.2f} s per step) with "
+                  f"frames read from the zarr instead: RAM is {rate / lazy:.2f}x faster")
         for sampler, k in (("ddpm", 100), ("ddim", 10)):
             r = max(2, reps // (5 if k == 100 else 1))
             ms = {}

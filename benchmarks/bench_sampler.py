@@ -10,7 +10,8 @@ of pixels), a 7-D action and 9-D of low-dim obs. Then it prints
 
 1. write time and, per key, raw bytes against stored bytes (and the Blosc options tried on images),
 2. sampler throughput through a DataLoader (batch 64, shuffled, T_o=2 T_p=16 T_a=8): low-dim only
-   (cached in RAM against read from zarr) and with both cameras (num_workers 0 and 2),
+   (cached in RAM against read from zarr) and with both cameras (read from zarr with num_workers 0
+   and 2, and loaded into RAM first, as ``train`` does when they fit ``DataConfig.image_cache_mib``),
 3. the peak RSS of a fresh process that iterates the image dataset, against the raw image bytes.
 
 torch runs with one intra-op thread here. Collating a batch is a memcpy, and on a busy machine
@@ -231,9 +232,17 @@ def main():
         img_ds = SequenceDataset(SequenceSampler(buf, HORIZON, N_OBS, N_ACT, keys=[*CAMERAS, *lowdim_keys]))
         for nw in (0, 2):
             rates[f"2 cameras + low-dim, workers {nw}"] = loader_rate(img_ds, nw, n_batches)
+        t0 = time.perf_counter()
+        in_ram = {k: buf[k][:] for k in CAMERAS}   # what train() does when the images fit image_cache_mib
+        load_s = time.perf_counter() - t0
+        ram_ds = SequenceDataset(SequenceSampler(buf, HORIZON, N_OBS, N_ACT, keys=[*CAMERAS, *lowdim_keys],
+                                                 in_memory=in_ram))
+        rates["2 cameras in RAM + low-dim, workers 0"] = loader_rate(ram_ds, 0, n_batches)
+        del ram_ds, in_ram
         base = rates["2 cameras + low-dim, workers 0"]
         for name, rate in rates.items():
             print(f"  {name:40s} {rate:8.0f} samples/s   ({rate / base:5.2f}x images/workers 0)")
+        print(f"  (loading both cameras into RAM took {load_s:.1f} s)")
         batch = next(iter(torch.utils.data.DataLoader(img_ds, batch_size=64)))
         print("  batch shapes: " + ", ".join(f"obs/{k} {tuple(v.shape)} {v.dtype}" for k, v in batch["obs"].items())
               + f", action {tuple(batch['action'].shape)} {batch['action'].dtype}")

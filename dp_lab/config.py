@@ -158,10 +158,15 @@ class DataConfig:
     robot: str = "Panda"         # robosuite robot the data and evaluation use
     val_ratio: float = 0.1       # share of episodes held out for val_loss (when the dataset has no mask)
     num_workers: int = 0         # DataLoader worker processes (spawned; zarr does not survive fork)
+    # Training loads the image keys into RAM when their raw size, times one copy per DataLoader process,
+    # is at most this many MiB (Lift's 100 demos with two 84 px cameras: 252 MiB). Larger datasets are
+    # read lazily from the zarr, frame by frame. 0 always reads lazily. The results are the same.
+    image_cache_mib: int = 2048
 
     def __post_init__(self):
         _require(0 <= self.val_ratio < 1, "DataConfig.val_ratio", "must be in [0, 1)")
         _require(self.num_workers >= 0, "DataConfig.num_workers", "must be >= 0")
+        _require(self.image_cache_mib >= 0, "DataConfig.image_cache_mib", "must be >= 0")
 
 
 @dataclass(frozen=True)

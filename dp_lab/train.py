@@ -63,7 +63,7 @@ import os as _os
 import time as _time
 from pathlib import Path as _Path
 
-__all__ += ["open_replay_buffer", "train"]
+__all__ += ["open_replay_buffer", "images_in_memory", "train"]
 
 
 def open_replay_buffer(dataset: str | _os.PathLike, progress: bool = True):
@@ -104,6 +104,25 @@ def episode_rows(buf, keys, ids) -> dict:
     ends = buf.episode_ends
     starts = [0] + ends[:-1].tolist()
     return {k: torch.cat([torch.as_tensor(buf[k][starts[i]:ends[i]]) for i in ids]).float() for k in keys}
+
+
+def images_in_memory(buf, keys, budget_mib: float, copies: int = 1, log=print) -> dict:
+    """{key: (N_total, H, W, C) uint8} for the image ``keys`` of ``buf``, loaded whole, if they fit.
+
+    They fit when their raw size times ``copies`` (one per process that will hold them) is at most
+    ``budget_mib``; otherwise returns {} and the sampler reads frames from the zarr as it goes.
+    """
+    if not keys:
+        return {}
+    mib = sum(buf[k].nbytes for k in keys) / 2**20
+    if mib * copies > budget_mib:
+        log(f"images: {mib:.0f} MiB x {copies} copies is over DataConfig.image_cache_mib={budget_mib}; "
+            "reading frames from the zarr as needed (slower)")
+        return {}
+    t0 = _time.perf_counter()
+    loaded = {k: buf[k][:] for k in keys}
+    log(f"images: loaded {mib:.0f} MiB into memory in {_time.perf_counter() - t0:.1f} s")
+    return loaded
 
 
 def _dist():
@@ -184,10 +203,12 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
                          f"It has {list(buf.keys)}")
     train_ids, val_ids = split_ids(buf, cfg)
     keys = ["action", *cfg.obs.keys]
+    images = images_in_memory(buf, cfg.obs.image_keys, cfg.data.image_cache_mib, copies=1 + cfg.data.num_workers,
+                              log=log if rank == 0 else (lambda *_: None))
 
     def sampler(ids):
         return SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps, episode_ids=ids, keys=keys,
-                               obs_keys=list(cfg.obs.keys))
+                               obs_keys=list(cfg.obs.keys), in_memory=images)
     train_ds = SequenceDataset(sampler(train_ids))
     val_ds = SequenceDataset(sampler(val_ids)) if val_ids else None
     if len(train_ds) < tc.batch_size:

@@ -110,6 +110,18 @@ def test_obs_keys_read_only_t_o_frames(buf):
     assert max(counting.rows["action"]) == 7
 
 
+def test_images_handed_in_memory_are_not_read_from_zarr(buf):
+    counting = CountingBuffer(buf)
+    lazy = SequenceSampler(buf, T_P, T_O, T_A)
+    ram = SequenceSampler(counting, T_P, T_O, T_A, in_memory={"image": buf["image"][:]})
+    for i in range(len(lazy)):
+        a, b = lazy.sample(i), ram.sample(i)
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    assert not counting.rows.get("image")
+    with pytest.raises(ValueError, match=r"in_memory\['image'\] has shape \(3, 6, 5, 3\)"):
+        SequenceSampler(buf, T_P, T_O, T_A, in_memory={"image": buf["image"][:3]})
+
+
 def test_episode_ids_and_key_selection(buf):
     sampler = SequenceSampler(buf, T_P, T_O, T_A, episode_ids=[3, 1], keys=["action"], obs_keys=["state"])
     assert sampler.keys == ("action", "state") and np.array_equal(sampler.episode_ids, [1, 3])

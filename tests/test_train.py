@@ -101,6 +101,20 @@ def test_image_policy_trains(buffer_path, tmp_path):
         policy.predict_action({**obs, "agentview_image": torch.zeros(1, 2, 64, 64, 3, dtype=torch.uint8)})
 
 
+def test_images_in_memory_train_exactly_as_read_from_zarr(buffer_path, tmp_path):
+    """Loading the images into RAM (DataConfig.image_cache_mib) is only faster: the same weights."""
+    cfg = tiny(steps=2, lowdim_keys=("robot0_eef_pos",), image_keys=("agentview_image",), crop_size=76,
+               image_channels=(8, 8, 16), num_keypoints=8, image_feature_dim=16)
+    said = {}
+    for name, mib in (("ram", 2048), ("zarr", 0)):
+        said[name] = []
+        train(replace(cfg, data=replace(cfg.data, image_cache_mib=mib)), buffer_path, tmp_path / name,
+              progress=False, log=said[name].append)
+    assert any("loaded" in m for m in said["ram"]) and any("reading frames" in m for m in said["zarr"])
+    a, b = weights(tmp_path / "ram" / "checkpoint.pt"), weights(tmp_path / "zarr" / "checkpoint.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 # -- bad input ---------------------------------------------------------------------------------
 
 def test_dataset_missing_an_obs_key(buffer_path, tmp_path):

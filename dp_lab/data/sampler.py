@@ -32,8 +32,11 @@ Windows never cross episodes. A window is stored as four indices (``make_indices
                                  row and [sample_end, horizon) repeats the last
 
 Obs keys are read for the first T_o steps only, so an image key costs T_o frame reads per sample, not
-T_p. Low-dim keys are small and are loaded into memory once (``cache_lowdim``); images are read from
-zarr at each sample, so memory stays bounded however large the buffer is.
+T_p. Low-dim keys are small and are loaded into memory once (``cache_lowdim``). Images are read from
+zarr at each sample, so memory stays bounded however large the buffer is, unless the caller hands
+them in already loaded (``in_memory``): a zarr read costs about 1 ms per frame, which is a third of
+an image-policy training step on 2 CPU cores. ``train`` does that when the images fit its budget
+(``DataConfig.image_cache_mib``).
 """
 
 from __future__ import annotations
@@ -115,7 +118,8 @@ class SequenceSampler:
     def __init__(self, buffer: ReplayBuffer, horizon: int, n_obs_steps: int, n_action_steps: int,
                  episode_ids: Sequence[int] | None = None, keys: Sequence[str] | None = None,
                  obs_keys: Sequence[str] | None = None, pad_before: int | None = None,
-                 pad_after: int | None = None, cache_lowdim: bool = True):
+                 pad_after: int | None = None, cache_lowdim: bool = True,
+                 in_memory: dict[str, np.ndarray] | None = None):
         """
         buffer          the replay buffer to read
         horizon         T_p, steps per window (actions)
@@ -125,7 +129,9 @@ class SequenceSampler:
         keys            keys to return (default all of the buffer's)
         obs_keys        keys cut to T_o steps (default every key but "action"); added to ``keys``
         pad_before      default T_o - 1; pad_after default T_a - 1
-        cache_lowdim    load non-image keys into memory once (small); images are always read lazily
+        cache_lowdim    load non-image keys into memory once (small)
+        in_memory       {key: (N_total, ...) array}: keys already loaded (all rows of the buffer), used
+                        instead of reading zarr; e.g. images, shared by the train and val samplers
         """
         if not 1 <= n_obs_steps <= horizon:
             raise ValueError(f"n_obs_steps T_o={n_obs_steps} must be in [1, horizon T_p={horizon}]")
@@ -166,8 +172,15 @@ class SequenceSampler:
                           f"pad_after = {horizon - self.pad_before - self.pad_after} steps and give no windows")
 
         self._cache: dict[str, np.ndarray] = {}
+        for k, arr in (in_memory or {}).items():
+            if k not in buffer or arr.shape != buffer[k].shape:
+                raise ValueError(f"in_memory[{k!r}] has shape {arr.shape}, but the buffer '{buffer.path}' has "
+                                 f"{tuple(buffer[k].shape) if k in buffer else 'no such key'}")
+            self._cache[k] = arr
         if cache_lowdim:
             for k in self.keys:
+                if k in self._cache:
+                    continue
                 arr = buffer[k]
                 if not is_image(arr.dtype, arr.shape):
                     self._cache[k] = arr[:]
