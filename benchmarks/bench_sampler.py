@@ -153,6 +153,14 @@ def rss_now():
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def vm_hwm():
+    """This process's peak RSS in bytes. Not ru_maxrss: Linux carries that over from the parent across
+    fork + exec, so a child started after the parent held 1.7 GB would report 1.7 GB. VmHWM starts
+    afresh with the new program."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmHWM:"))
+
+
 def rss_child(path, n_batches):
     """In a fresh process: iterate the image dataset (num_workers 0) and report memory as JSON."""
     buf = ReplayBuffer.open(path)
@@ -165,7 +173,7 @@ def rss_child(path, n_batches):
         next(it)
         if i % max(1, n_batches // 4) == 0:
             marks.append(rss_now())
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024   # Linux reports KiB
+    peak = vm_hwm()
     print(json.dumps({"before": before, "marks": marks, "peak": peak, "samples": n_batches * 64}))
 
 
