@@ -158,9 +158,10 @@ class DataConfig:
     robot: str = "Panda"         # robosuite robot the data and evaluation use
     val_ratio: float = 0.1       # share of episodes held out for val_loss (when the dataset has no mask)
     num_workers: int = 0         # DataLoader worker processes (spawned; zarr does not survive fork)
-    # Training loads the image keys into RAM when their raw size, times one copy per DataLoader process,
-    # is at most this many MiB (Lift's 100 demos with two 84 px cameras: 252 MiB). Larger datasets are
-    # read lazily from the zarr, frame by frame. 0 always reads lazily. The results are the same.
+    # Training loads the image keys into RAM when their raw size, times one copy per process (each
+    # torchrun rank on this machine and each DataLoader worker), is at most this many MiB (Lift's 100
+    # demos with two 84 px cameras: 252 MiB). Larger datasets are read lazily from the zarr, frame by
+    # frame. 0 always reads lazily. The results are the same.
     image_cache_mib: int = 2048
 
     def __post_init__(self):

@@ -203,7 +203,10 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
                          f"It has {list(buf.keys)}")
     train_ids, val_ids = split_ids(buf, cfg)
     keys = ["action", *cfg.obs.keys]
-    images = images_in_memory(buf, cfg.obs.image_keys, cfg.data.image_cache_mib, copies=1 + cfg.data.num_workers,
+    # every process on this machine (torchrun ranks, each with its DataLoader workers) holds its own copy
+    local_procs = int(_os.environ.get("LOCAL_WORLD_SIZE", world))
+    images = images_in_memory(buf, cfg.obs.image_keys, cfg.data.image_cache_mib,
+                              copies=local_procs * (1 + cfg.data.num_workers),
                               log=log if rank == 0 else (lambda *_: None))
 
     def sampler(ids):

@@ -14,7 +14,7 @@ from dp_lab.checkpoint import CheckpointError, load_checkpoint, load_policy
 from dp_lab.config import ObsConfig, TrainConfig, UnetConfig, get_preset, replace, with_overrides
 from dp_lab.data.replay_buffer import ReplayBuffer
 from dp_lab.policy import DiffusionPolicy
-from dp_lab.train import open_replay_buffer, train
+from dp_lab.train import images_in_memory, open_replay_buffer, train
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample" / "image.hdf5"
 TINY = dict(unet=UnetConfig(down_dims=(16, 32), diffusion_step_embed_dim=16))
@@ -113,6 +113,18 @@ def test_images_in_memory_train_exactly_as_read_from_zarr(buffer_path, tmp_path)
     assert any("loaded" in m for m in said["ram"]) and any("reading frames" in m for m in said["zarr"])
     a, b = weights(tmp_path / "ram" / "checkpoint.pt"), weights(tmp_path / "zarr" / "checkpoint.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_image_budget_counts_every_copy(buffer_path):
+    buf = ReplayBuffer.open(buffer_path)
+    mib = buf["agentview_image"].nbytes / 2**20
+    said = []
+    loaded = images_in_memory(buf, ("agentview_image",), budget_mib=2 * mib, log=said.append)
+    np.testing.assert_array_equal(loaded["agentview_image"], buf["agentview_image"][:])
+    # three processes (a rank and two DataLoader workers) would each hold a copy: over the budget
+    assert images_in_memory(buf, ("agentview_image",), budget_mib=2 * mib, copies=3, log=said.append) == {}
+    assert "x 3 copies is over DataConfig.image_cache_mib" in said[-1]
+    assert images_in_memory(buf, (), budget_mib=0) == {}
 
 
 # -- bad input ---------------------------------------------------------------------------------
