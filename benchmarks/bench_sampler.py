@@ -37,6 +37,7 @@ import numpy as np
 import torch
 
 from dp_lab.data import ReplayBuffer, SequenceDataset, SequenceSampler
+from dp_lab.train import images_in_memory
 
 CAMERAS = ("agentview_image", "robot0_eye_in_hand_image")
 LOWDIM = {"robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
@@ -241,7 +242,7 @@ def main():
         for nw in (0, 2):
             rates[f"2 cameras + low-dim, workers {nw}"] = loader_rate(img_ds, nw, n_batches)
         t0 = time.perf_counter()
-        in_ram = {k: buf[k][:] for k in CAMERAS}   # what train() does when the images fit image_cache_mib
+        in_ram = images_in_memory(buf, CAMERAS, budget_mib=float("inf"), log=lambda *_: None)   # as train() does
         load_s = time.perf_counter() - t0
         ram_ds = SequenceDataset(SequenceSampler(buf, HORIZON, N_OBS, N_ACT, keys=[*CAMERAS, *lowdim_keys],
                                                  in_memory=in_ram))

@@ -93,7 +93,8 @@ def split_ids(buf, cfg) -> tuple[list[int], list[int]]:
     val_ids = list(buf.attrs.get("val_episodes", []))
     if not val_ids:
         val_ids = list(split_episodes(buf.n_episodes, cfg.data.val_ratio, seed=cfg.train.seed)[1])
-    train_ids = [i for i in range(buf.n_episodes) if i not in set(val_ids)]
+    held_out = set(val_ids)
+    train_ids = [i for i in range(buf.n_episodes) if i not in held_out]
     if not train_ids:
         raise ValueError(f"dataset {buf.path}: no training episodes left after holding out {val_ids}")
     return train_ids, val_ids

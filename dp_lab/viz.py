@@ -219,9 +219,10 @@ def plot_failure_phases(results: dict[str, dict], ax=None):
 def plot_workspace(ws: dict, cube_range: float = 0.03, down_deg: float = 15.0, axes=None):
     """Top and side views of where a robot's grip site can reach, from ``reachable_workspace()``.
 
-    Grey: any configuration with the grip site above the table top; coloured: those with the gripper within ``down_deg`` of pointing down
-    (what a top-down grasp needs), coloured by the Jacobian's condition number (log scale; high:
-    near a singularity, where equal hand motions need very unequal joint motions). The table top
+    Grey: any configuration with the grip site above the table top; coloured: those with the
+    gripper within ``down_deg`` of pointing down (what a top-down grasp needs), coloured by the
+    Jacobian's condition number (log scale; high: near a singularity, where equal hand motions need
+    very unequal joint motions). The table top
     and the square where Lift places the cube (+-``cube_range`` m) are drawn. Returns the axes.
     """
     import matplotlib.pyplot as plt

@@ -1,7 +1,7 @@
 """Write a shipped checkpoint's JSON record from its training run and its measured evaluation.
 
     python tools/make_record.py --name stack_lowdim --run outputs/runs/stack_lowdim \
-        --eval outputs/runs/stack_lowdim/eval.json --dataset outputs/stack200/image.zarr \
+        --eval outputs/runs/stack_lowdim/eval.json --demo outputs/stack200/demo.hdf5 \
         --data-commands "python -m dp_lab collect ..." "..." --train-command "..." --export-command "..." \
         --note "..."
 

@@ -373,8 +373,8 @@ def make_expert(task: str, robot: str | None = None, **kwargs) -> _PickExpert:
     """
     if (task, robot) in _ROBOT_EXPERTS:
         return _ROBOT_EXPERTS[(task, robot)](**kwargs)
-    if any(r == robot for _, r in _ROBOT_EXPERTS):
-        tasks = [t for t, r in _ROBOT_EXPERTS if r == robot]
+    tasks = [t for t, r in _ROBOT_EXPERTS if r == robot]
+    if tasks:
         raise ValueError(f"make_expert: no scripted {task!r} expert for robot {robot!r}; it has: {', '.join(tasks)}.")
     if task not in _EXPERTS:
         raise ValueError(f"make_expert: no scripted expert for task {task!r}; there are: {', '.join(_EXPERTS)}.")
