@@ -8,18 +8,74 @@ Commands, in the order of the data path:
     train, eval, export   a policy from a dataset; its success rate on unseen episodes; a small copy
     study          horizon / steps / modes: the studies of notebook 04 (dp_lab.studies), JSON and a plot
     quickstart     the course's main job, end to end
+
+Every command checks its outputs before its work and never replaces what dp_lab did not make
+(dp_lab.safety); ``--dry-run`` stops after those checks and prints what would be written. An expected
+failure (bad input, a refused output, a corrupt file, Ctrl-C) is one line on stderr and exit code 2;
+``--debug`` (or DP_LAB_DEBUG=1) shows the full traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 from pathlib import Path
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit code 2), like every other expected failure."""
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
+
+
+def _common(default) -> argparse.ArgumentParser:
+    """--dry-run and --debug, before or after the command (the command's copy must not reset them)."""
+    p = _Parser(add_help=False)
+    p.add_argument("--dry-run", action="store_true", default=default,
+                   help="check inputs and outputs, print what would be written, and stop")
+    p.add_argument("--debug", action="store_true", default=default, help="show the full traceback of an error")
+    return p
+
+
 def _add(sub, name: str, help: str, description: str | None = None) -> argparse.ArgumentParser:
-    return sub.add_parser(name, help=help, description=description or help,
+    return sub.add_parser(name, help=help, description=description or help, parents=[_common(argparse.SUPPRESS)],
                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+
+
+def _overwrite(c: argparse.ArgumentParser) -> None:
+    c.add_argument("--overwrite", action="store_true", help="replace existing outputs, if dp_lab made them")
+
+
+def _int(lo: int, hi: int):
+    """An argparse type: a whole number in [lo, hi]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{value} is not in [{lo}, {hi}]")
+        return value
+    return parse
+
+
+def _float(lo: float, hi: float, hi_open: bool = False):
+    """An argparse type: a finite number in [lo, hi] (or [lo, hi) with ``hi_open``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (lo <= value <= hi) or (hi_open and value == hi):
+            raise argparse.ArgumentTypeError(f"{value} is not in [{lo}, {hi}{')' if hi_open else ']'}")
+        return value
+    return parse
+
+
+SEED = _int(0, 2**31 - 1)
 
 
 def cmd_collect(a: argparse.Namespace) -> int:
@@ -33,7 +89,7 @@ def cmd_collect(a: argparse.Namespace) -> int:
 
 def cmd_convert(a: argparse.Namespace) -> int:
     from .data.robosuite_io import convert
-    print(f"converted {convert(a.dataset, val_ratio=a.val_ratio)}")
+    print(f"converted {convert(a.dataset, val_ratio=a.val_ratio, out=a.out, overwrite=a.overwrite)}")
     return 0
 
 
@@ -77,7 +133,10 @@ def cmd_train(a: argparse.Namespace) -> int:
     if a.seed is not None:
         sets.append(f"train.seed={a.seed}")
     cfg = with_overrides(cfg, sets)
-    summary = train(cfg, a.dataset, a.out, resume=not a.no_resume)
+    if a.resume and a.no_resume:
+        raise ValueError("--resume and --no-resume contradict each other; pass one")
+    summary = train(cfg, a.dataset, a.out, resume="must" if a.resume else "never" if a.no_resume else "auto",
+                    overwrite=a.overwrite)
     print(json.dumps({k: summary[k] for k in ("checkpoint", "steps", "train_seconds", "metrics")}, indent=2))
     return 0
 
@@ -87,7 +146,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
     res = evaluate_checkpoint(a.checkpoint, episodes=a.episodes, seed=a.seed, video=a.video, json_path=a.json,
                               video_episodes=a.video_episodes, sampler=a.sampler,
                               num_inference_steps=a.inference_steps, n_action_steps=a.action_steps,
-                              max_steps=a.max_steps)
+                              max_steps=a.max_steps, overwrite=a.overwrite)
     lo, hi = res["ci95"]
     print(f"success {res['successes']}/{res['episodes']} = {res['success_rate']:.0%} (95% CI {lo:.0%}-{hi:.0%}), "
           f"mean length {res['mean_steps']:.0f} steps, {res['episodes_per_minute']:.1f} episodes/min")
@@ -102,19 +161,26 @@ def cmd_export(a: argparse.Namespace) -> int:
     import os
 
     from .checkpoint import export_checkpoint
-    out = export_checkpoint(a.checkpoint, a.out, half=not a.fp32, n_action_steps=a.action_steps)
+    out = export_checkpoint(a.checkpoint, a.out, half=not a.fp32, n_action_steps=a.action_steps,
+                            overwrite=a.overwrite)
     print(f"{out}: {os.path.getsize(out) / 2**20:.1f} MiB")
     return 0
 
 
 def cmd_study(a: argparse.Namespace) -> int:
-    import json
-
     import matplotlib
     matplotlib.use("Agg")
 
-    from . import studies, viz
+    from . import safety, studies, viz
     from .checkpoint import load_policy
+    if not a.plot.lower().endswith(".png"):
+        raise ValueError(f"--plot {a.plot}: the plot is written as a .png")
+    if a.which == "modes" and not a.dataset:
+        raise ValueError("study modes needs --dataset: the data the regression baseline trains on")
+    reads = [a.checkpoint, a.dataset]
+    json_out = safety.Output(a.json, "study", a.overwrite, reads=reads)
+    plot_out = safety.Output(a.plot, "plot", a.overwrite, reads=reads)
+    safety.ready(json_out, plot_out)
     policy = load_policy(a.checkpoint)
     task, robot = policy.cfg.data.task, policy.cfg.data.robot
     if a.which == "horizon":
@@ -128,8 +194,6 @@ def cmd_study(a: argparse.Namespace) -> int:
         fig = viz.plot_study(out, "num_inference_steps", "DDIM denoising steps", "inference_ms",
                              "ms per action chunk", log_x=True)
     else:
-        if not a.dataset:
-            raise ValueError("study modes needs --dataset: the data the regression baseline trains on")
         from .regression import train_regression
         baseline = train_regression(policy.cfg, a.dataset, steps=a.baseline_steps)
         out = studies.modes_study(policy, baseline, task, robot=robot)
@@ -139,9 +203,8 @@ def cmd_study(a: argparse.Namespace) -> int:
     import shlex
     record = {"study": a.which, "command": "python -m dp_lab " + shlex.join(sys.argv[1:]),
               "checkpoint": a.checkpoint, "task": task, "rows": rows}
-    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.json).write_text(json.dumps(record, indent=2))
-    fig.savefig(a.plot, dpi=120, bbox_inches="tight")
+    safety.write_json(json_out, record)
+    safety.save_figure(plot_out, fig, dpi=120, bbox_inches="tight")
     for r in rows:
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()
                if not isinstance(v, list) or k in ("ci95", "demo_turns", "rollout_turns")})
@@ -152,13 +215,13 @@ def cmd_study(a: argparse.Namespace) -> int:
 def cmd_quickstart(a: argparse.Namespace) -> int:
     from .quickstart import run_lift, run_toy
     if a.toy:
-        out = run_toy(Path(a.out), fast=a.fast)
+        out = run_toy(Path(a.out), fast=a.fast, overwrite=a.overwrite)
         print(f"figure: {out['figure']}")
         print(f"diffusion samples  left {out['diffusion']['left']:.0%}  right {out['diffusion']['right']:.0%}  "
               f"through the obstacle {out['diffusion']['gap']:.0%}")
         print(f"MSE regressor      through the obstacle {out['regressor']['gap']:.0%}")
         return 0
-    out = run_lift(Path(a.out), fast=a.fast)
+    out = run_lift(Path(a.out), fast=a.fast, overwrite=a.overwrite)
     lo, hi = out["ci95"]
     print(f"\nLift low-dim policy: success {out['success_rate']:.0%} on {out['episodes']} unseen episodes "
           f"(95% CI {lo:.0%}-{hi:.0%}); trained {out['train_s'] / 60:.1f} min, whole run {out['total_s'] / 60:.1f} min")
@@ -168,24 +231,30 @@ def cmd_quickstart(a: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from .runtime import is_fast
-    p = argparse.ArgumentParser(prog="python -m dp_lab", description="Diffusion Policy course tools.")
+    p = _Parser(prog="python -m dp_lab", description="Diffusion Policy course tools.", parents=[_common(False)])
     sub = p.add_subparsers(dest="command", required=True, metavar="command")
 
     c = _add(sub, "collect", "record scripted expert demos into a robosuite demo.hdf5")
     c.add_argument("--task", default="Lift", choices=["Lift", "Stack"])
-    c.add_argument("--n-demos", type=int, default=20, help="successful demos to record")
+    c.add_argument("--n-demos", type=_int(1, 100_000), default=20, help="successful demos to record")
     c.add_argument("--out", default="outputs/lift/demo.hdf5", help="output demo.hdf5")
-    c.add_argument("--seed", type=int, default=0, help="first episode seed; attempt i uses seed + i")
+    c.add_argument("--seed", type=SEED, default=0, help="first episode seed; attempt i uses seed + i")
     c.add_argument("--robot", default="Panda")
-    c.add_argument("--max-steps", type=int, default=None, help="step limit per episode (default: per task)")
-    c.add_argument("--action-noise", type=float, default=0.0,
+    c.add_argument("--max-steps", type=_int(1, 100_000), default=None,
+                   help="step limit per episode (default: per task)")
+    c.add_argument("--action-noise", type=_float(0, 1), default=0.0,
                    help="std of noise added to executed arm actions; the file keeps the clean labels")
-    c.add_argument("--overwrite", action="store_true")
+    _overwrite(c)
     c.set_defaults(func=cmd_collect)
 
-    c = _add(sub, "convert", "add robomimic's env_args, num_samples and train/valid mask (in place)")
+    c = _add(sub, "convert", "add robomimic's env_args, num_samples and train/valid mask",
+             "Add robomimic's env_args, num_samples and a train/valid mask: in place for a demo.hdf5 that dp_lab "
+             "recorded, or into a copy (--out) for any other, such as one from robosuite's own collection.")
     c.add_argument("--dataset", required=True, help="a robosuite demo.hdf5")
-    c.add_argument("--val-ratio", type=float, default=0.1)
+    c.add_argument("--out", default=None, help="write the converted copy here (default: in place, for dp_lab's "
+                   "own demo files only)")
+    c.add_argument("--val-ratio", type=_float(0, 1, hi_open=True), default=0.1)
+    _overwrite(c)
     c.set_defaults(func=cmd_convert)
 
     c = _add(sub, "states-to-obs", "render observations from a demo file's states (robomimic's dataset_states_to_obs)")
@@ -195,22 +264,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--done-mode", "--done_mode", type=int, default=2, choices=[0, 1, 2],
                    help="0: done on success, 1: done at the end, 2: both")
     c.add_argument("--camera-names", "--camera_names", nargs="*", default=["agentview", "robot0_eye_in_hand"])
-    c.add_argument("--camera-height", "--camera_height", type=int, default=84)
-    c.add_argument("--camera-width", "--camera_width", type=int, default=84)
-    c.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
-    c.add_argument("--n", type=int, default=None, help="only the first n demos")
+    c.add_argument("--camera-height", "--camera_height", type=_int(8, 2048), default=84)
+    c.add_argument("--camera-width", "--camera_width", type=_int(8, 2048), default=84)
+    c.add_argument("--workers", type=_int(1, 256), default=None, help="processes (default: one per CPU)")
+    c.add_argument("--n", type=_int(1, 100_000), default=None, help="only the first n demos")
     c.add_argument("--default-render", action="store_true",
                    help="keep robosuite's shadows, reflections and multisampling (slower)")
     c.add_argument("--exclude-next-obs", "--exclude_next_obs", action="store_true",
                    help="skip next_obs (halves the file; training does not use it)")
-    c.add_argument("--overwrite", action="store_true")
+    _overwrite(c)
     c.set_defaults(func=cmd_states_to_obs)
 
     c = _add(sub, "to-zarr", "write a robomimic-style image hdf5 into a compressed zarr replay buffer")
     c.add_argument("--dataset", required=True, help="an image hdf5 from states-to-obs")
     c.add_argument("--out", required=True, help="output folder, e.g. lift.zarr")
     c.add_argument("--obs-keys", nargs="*", default=None, help="obs keys to keep (default: all)")
-    c.add_argument("--overwrite", action="store_true")
+    _overwrite(c)
     c.set_defaults(func=cmd_to_zarr)
 
     c = _add(sub, "train", "train a diffusion policy on a zarr replay buffer or an image hdf5")
@@ -218,32 +287,39 @@ def build_parser() -> argparse.ArgumentParser:
                    "(cached to .zarr beside it on first use)")
     c.add_argument("--config", default="lift_lowdim", help="a named preset (see dp_lab.config.PRESETS)")
     c.add_argument("--out", required=True, help="output folder: checkpoint.pt, metrics.jsonl")
-    c.add_argument("--steps", type=int, default=None, help="override train.num_steps")
-    c.add_argument("--seed", type=int, default=None, help="override train.seed")
+    c.add_argument("--steps", type=_int(1, 100_000_000), default=None, help="override train.num_steps")
+    c.add_argument("--seed", type=SEED, default=None, help="override train.seed")
     c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="config overrides, e.g. train.lr=3e-4")
-    c.add_argument("--no-resume", action="store_true", help="fail instead of resuming from --out's checkpoint")
+    c.add_argument("--resume", action="store_true", help="resume --out's checkpoint, which must exist; with "
+                   "--set train.num_steps=N (or --steps N) it extends a finished run")
+    c.add_argument("--no-resume", action="store_true", help="refuse to run if --out holds a checkpoint "
+                   "(default: resume it)")
+    c.add_argument("--overwrite", action="store_true", help="with --no-resume: train a new run and, when it "
+                   "ends, put it in place of the dp_lab run in --out")
     c.set_defaults(func=cmd_train)
 
     c = _add(sub, "eval", "evaluate a checkpoint in closed loop on unseen seeded episodes")
     c.add_argument("--checkpoint", required=True)
-    c.add_argument("--episodes", type=int, default=50)
-    c.add_argument("--seed", type=int, default=None, help="first episode seed (default: the evaluation range, "
+    c.add_argument("--episodes", type=_int(1, 100_000), default=50)
+    c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the evaluation range, "
                    "disjoint from training demos)")
     c.add_argument("--video", default=None, help="write an mp4 grid of the first episodes here")
-    c.add_argument("--video-episodes", type=int, default=4)
+    c.add_argument("--video-episodes", type=_int(0, 100), default=4)
     c.add_argument("--json", default=None, help="write the results here")
     c.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="default: the checkpoint's config")
-    c.add_argument("--inference-steps", type=int, default=None)
-    c.add_argument("--action-steps", type=int, default=None, help="T_a to execute per chunk (default: config)")
-    c.add_argument("--max-steps", type=int, default=None)
+    c.add_argument("--inference-steps", type=_int(1, 100_000), default=None)
+    c.add_argument("--action-steps", type=_int(1, 1024), default=None, help="T_a to execute per chunk (default: config)")
+    c.add_argument("--max-steps", type=_int(1, 100_000), default=None)
+    _overwrite(c)
     c.set_defaults(func=cmd_eval)
 
     c = _add(sub, "export", "a small, shippable copy of a checkpoint: EMA weights only, fp16")
     c.add_argument("--checkpoint", required=True)
     c.add_argument("--out", required=True)
     c.add_argument("--fp32", action="store_true", help="keep float32 weights")
-    c.add_argument("--action-steps", type=int, default=None,
+    c.add_argument("--action-steps", type=_int(1, 1024), default=None,
                    help="T_a the copy runs with by default (an inference choice; default: as trained)")
+    _overwrite(c)
     c.set_defaults(func=cmd_export)
 
     c = _add(sub, "study", "the studies of notebook 04: T_a, DDIM steps, multimodality (JSON and a plot)",
@@ -252,14 +328,15 @@ def build_parser() -> argparse.ArgumentParser:
              "Episodes use the study seeds (from 2,000,000), apart from training and evaluation seeds.")
     c.add_argument("which", choices=["horizon", "steps", "modes"])
     c.add_argument("--checkpoint", required=True)
-    c.add_argument("--episodes", type=int, default=20, help="episodes per setting")
-    c.add_argument("--seed", type=int, default=2_000_000, help="first episode seed")
-    c.add_argument("--values", type=int, nargs="*", default=None,
+    c.add_argument("--episodes", type=_int(1, 100_000), default=20, help="episodes per setting")
+    c.add_argument("--seed", type=SEED, default=2_000_000, help="first episode seed")
+    c.add_argument("--values", type=_int(1, 100_000), nargs="*", default=None,
                    help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
     c.add_argument("--dataset", default=None, help="modes: the dataset the regression baseline trains on")
-    c.add_argument("--baseline-steps", type=int, default=3000, help="modes: regression training steps")
+    c.add_argument("--baseline-steps", type=_int(1, 10_000_000), default=3000, help="modes: regression training steps")
     c.add_argument("--json", required=True)
     c.add_argument("--plot", required=True, help="a .png")
+    _overwrite(c)
     c.set_defaults(func=cmd_study)
 
     c = _add(sub, "quickstart", "run Lift end to end: collect, render, zarr, train, evaluate, video",
@@ -268,17 +345,55 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--toy", action="store_true", help="the 2D multimodal toy of notebook 01")
     c.add_argument("--out", default="outputs/quickstart", help="output folder")
     c.add_argument("--fast", action="store_true", default=is_fast(), help="shrink training, as DP_LAB_FAST=1 does")
+    c.add_argument("--overwrite", action="store_true", help="replace an earlier quickstart's outputs in --out")
     c.set_defaults(func=cmd_quickstart)
     return p
 
 
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:   # a read-only or full disk, a missing file ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror}; nothing was written (temporary files were removed)"
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    return " ".join(text.split()) or type(exc).__name__
+
+
+def _interrupted(signum, frame):
+    raise KeyboardInterrupt("terminated")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; an expected failure is one line on stderr and exit code 2."""
+    from . import safety
+    from .data.robosuite_io import CollectionError
+
     args = build_parser().parse_args(argv)
+    debug = args.debug or os.environ.get("DP_LAB_DEBUG", "") not in ("", "0")
+    safety.DRY_RUN = args.dry_run
+    before = len(safety.committed())
+    previous = signal.signal(signal.SIGTERM, _interrupted) if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL \
+        else None
     try:
         return args.func(args)
-    except (ValueError, KeyError, FileExistsError, FileNotFoundError) as exc:  # bad input: a message
-        print(f"error: {exc}", file=sys.stderr)
+    except safety.DryRun as plan:
+        print(plan)
+        return 0
+    except KeyboardInterrupt as exc:
+        if debug:
+            raise
+        kept = [str(p) for p in safety.committed()[before:]]
+        why = str(exc.args[0]) if exc.args else ("kept " + ", ".join(kept) if kept else "nothing written")
+        print(f"interrupted: {why}", file=sys.stderr)
         return 2
+    except (ValueError, KeyError, OSError, FloatingPointError, CollectionError) as exc:   # expected: one line
+        if debug:
+            raise
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    finally:
+        safety.DRY_RUN = False
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -9,8 +9,10 @@ A checkpoint is a dict of tensors, numbers, strings, lists and dicts, never a pi
     ema           EMA.state_dict()  (the weights evaluation uses)
     optimizer, lr_scheduler, step, torch_rng     to resume
     meta          dataset, wall time, device, metrics at save time ...
+    dp_lab_kind   "checkpoint" (a training run's, resumable) or "export" (EMA weights only)
 
-Written to a temporary file and renamed, so an interrupted save leaves the last good one.
+Written through :mod:`dp_lab.safety`: to a temporary file, then renamed, so an interrupted save leaves
+the last good one, and an export never replaces a file that is not an export dp_lab made.
 """
 
 from __future__ import annotations
@@ -21,10 +23,11 @@ from pathlib import Path
 
 import torch
 
+from . import safety
 from .config import Config
-from .data.atomic import atomic_output
 
-__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "load_policy", "export_checkpoint", "CheckpointError"]
+__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "load_policy", "export_checkpoint", "CheckpointError",
+           "checkpoint_kind"]
 
 FORMAT = "dp_lab.checkpoint/1"
 
@@ -33,23 +36,43 @@ class CheckpointError(ValueError):
     """A file that is not a usable dp_lab checkpoint."""
 
 
-def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
-    payload = {"format": FORMAT, **payload}
-    with atomic_output(path, overwrite=True) as tmp:
+def save_checkpoint(path: "str | os.PathLike | safety.Output", payload: dict, kind: str = "checkpoint",
+                    overwrite: bool = True) -> Path:
+    """Write ``payload`` as a checkpoint of ``kind``; over an existing file only if it is one of that kind."""
+    out = safety.as_output(path, kind, overwrite=overwrite)
+    payload = {"format": FORMAT, **payload, safety.MARK: kind}
+    with out.write() as tmp:
         torch.save(payload, tmp)
-    return Path(path)
+    return out.shown
+
+
+def checkpoint_kind(path: str | os.PathLike) -> str | None:
+    """"checkpoint" or "export" for a dp_lab checkpoint file, else None. Reads no tensor data (mmap)."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except Exception:  # noqa: BLE001 - not loadable means not ours
+        return None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        return None
+    # files of dp_lab <= 0.1 have no dp_lab_kind: an export is the one without raw weights
+    return ckpt.get(safety.MARK) or ("checkpoint" if ckpt.get("model") else "export")
 
 
 def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
-    """Load and check a checkpoint; raises CheckpointError with the reason."""
+    """Load and check a checkpoint; raises CheckpointError with the reason (one line)."""
+    import pickle
+
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means the same to the user
-        raise CheckpointError(f"{path}: not a readable dp_lab checkpoint (corrupt or truncated?): "
-                              f"{type(exc).__name__}: {str(exc)[:200]}") from exc
+    except pickle.UnpicklingError:   # holds objects beyond plain data: never unpickled, whatever torch advises
+        raise CheckpointError(f"{path} is not a dp_lab checkpoint: it holds Python objects beyond tensors and "
+                              "plain data, so it was not loaded") from None
+    except Exception as exc:  # noqa: BLE001 - a zip or pickle that does not read: truncated or corrupt
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt?): "
+                              f"{type(exc).__name__}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         got = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise CheckpointError(f"{path}: not a dp_lab checkpoint (format {got!r}, expected {FORMAT!r})")
@@ -78,25 +101,28 @@ def load_policy(path: str | os.PathLike, use_ema: bool = True, map_location="cpu
 
 
 def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, half: bool = True,
-                      n_action_steps: int | None = None) -> Path:
+                      n_action_steps: int | None = None, overwrite: bool = False) -> Path:
     """A small copy for shipping: the EMA weights only (fp16 if ``half``), no optimizer or raw weights.
 
     It loads with :func:`load_policy` like any checkpoint (weights are cast back to float32); it cannot
-    resume training. ``n_action_steps`` sets the T_a the copy runs with by default. T_a is an inference
+    resume training. ``dst`` may replace only an export that dp_lab wrote (``overwrite``), never ``src``
+    or a folder holding it. ``n_action_steps`` sets the T_a the copy runs with by default. T_a is an inference
     choice (training fits all T_p actions either way), so it can be chosen after training, on seeds kept
     apart from the evaluation seeds; the training value is kept in ``meta["trained_n_action_steps"]``.
     """
+    out = safety.Output(dst, "export", overwrite=overwrite, reads=[src])
+    safety.ready(out)
     ckpt = load_checkpoint(src)
     ema = {k: (v.half() if half and v.is_floating_point() else v) for k, v in ckpt["ema"]["model"].items()}
-    out = {k: ckpt[k] for k in ("config", "shapes", "step") if k in ckpt}
+    payload = {k: ckpt[k] for k in ("config", "shapes", "step") if k in ckpt}
     meta = {**ckpt.get("meta", {}), "exported_from": str(src), "weights": "ema, fp16" if half else "ema"}
     if n_action_steps is not None:
-        cfg = Config.from_dict(out["config"])
+        cfg = Config.from_dict(payload["config"])
         try:
             horizon = dataclasses.replace(cfg.horizon, n_action_steps=int(n_action_steps))
         except ValueError as exc:
             raise ValueError(f"export_checkpoint: {exc}") from None
         meta["trained_n_action_steps"] = cfg.horizon.n_action_steps
-        out["config"] = dataclasses.replace(cfg, horizon=horizon).to_dict()
-    out.update(model={}, ema={"model": ema, "optimization_step": ckpt["ema"]["optimization_step"]}, meta=meta)
-    return save_checkpoint(dst, out)
+        payload["config"] = dataclasses.replace(cfg, horizon=horizon).to_dict()
+    payload.update(model={}, ema={"model": ema, "optimization_step": ckpt["ema"]["optimization_step"]}, meta=meta)
+    return save_checkpoint(out, payload, kind="export")

@@ -10,7 +10,9 @@ A run is described by one :class:`Config` made of four parts:
 * :class:`DataConfig`      the task and how the dataset is split and loaded.
 
 Every field has a one-line meaning, every part validates itself in ``__post_init__`` and raises a
-``ValueError`` that names the field. ``Config.to_dict()`` gives plain data (what checkpoints
+``ValueError`` that names the field: first its type, from the annotation (an int field refuses 2.5
+and ``true``, a list of keys refuses a bare string), then its range, with a sane cap on every size.
+Configs read from ``--set`` and from checkpoints go through the same checks. ``Config.to_dict()`` gives plain data (what checkpoints
 store) and ``Config.from_dict`` reads it back. Presets are named, CPU presets first:
 ``get_preset("cpu")``; ``replace(cfg, train=...)`` adjusts one.
 
@@ -25,6 +27,9 @@ The horizons, at time step t (``o`` observed, ``a`` executed, ``p`` predicted)::
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
+import typing
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -39,6 +44,46 @@ def _require(cond: bool, name: str, msg: str) -> None:
         raise ValueError(f"{name}: {msg}")
 
 
+def _typed(value, hint, name: str):
+    """``value`` checked against the annotation ``hint`` (bool, int, float, str, tuple[X, ...], tuple[X, Y])."""
+    if hint is bool:
+        _require(isinstance(value, bool), name, f"must be true or false, got {value!r}")
+    elif hint is int:
+        _require(isinstance(value, numbers.Integral) and not isinstance(value, bool), name,
+                 f"must be a whole number, got {value!r}")
+        value = int(value)
+    elif hint is float:
+        _require(isinstance(value, numbers.Real) and not isinstance(value, bool), name, f"must be a number, got {value!r}")
+        value = float(value)
+        _require(math.isfinite(value), name, f"must be finite, got {value!r}")
+    elif hint is str:
+        _require(isinstance(value, str), name, f"must be a string, got {value!r}")
+    elif typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        _require(isinstance(value, (list, tuple)), name, f"must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            args = (args[0],) * len(value)
+        _require(len(args) == len(value), name, f"must have {len(args)} values, got {len(value)}")
+        value = tuple(_typed(v, a, f"{name}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    return value
+
+
+def _check_types(obj) -> None:
+    """Check (and normalise: lists to tuples, ints to floats) every field of dataclass ``obj``."""
+    hints = typing.get_type_hints(type(obj))
+    for f in fields(obj):
+        name = f"{type(obj).__name__}.{f.name}"
+        object.__setattr__(obj, f.name, _typed(getattr(obj, f.name), hints[f.name], name))
+
+
+def _at_most(obj, caps: dict) -> None:
+    """Refuse sizes over a sane cap: {field: cap}; for a tuple every value is capped."""
+    for name, cap in caps.items():
+        v = getattr(obj, name)
+        for x in (v if isinstance(v, tuple) else (v,)):
+            _require(x <= cap, f"{type(obj).__name__}.{name}", f"{x} is over the cap of {cap}")
+
+
 @dataclass(frozen=True)
 class UnetConfig:
     down_dims: tuple[int, ...] = (64, 128, 256)  # channels per U-Net level (the paper: 256, 512, 1024)
@@ -48,8 +93,10 @@ class UnetConfig:
     cond_predict_scale: bool = True               # FiLM with scale and bias (True) or bias only
 
     def __post_init__(self):
-        object.__setattr__(self, "down_dims", tuple(int(d) for d in self.down_dims))
-        _require(len(self.down_dims) >= 1, "UnetConfig.down_dims", "needs at least one level")
+        _check_types(self)
+        _at_most(self, {"down_dims": 8192, "kernel_size": 63, "n_groups": 1024, "diffusion_step_embed_dim": 8192})
+        _require(1 <= len(self.down_dims) <= 8, "UnetConfig.down_dims", "needs 1 to 8 levels")
+        _require(self.n_groups >= 1, "UnetConfig.n_groups", "must be >= 1")
         for d in self.down_dims:
             _require(d > 0 and d % self.n_groups == 0, "UnetConfig.down_dims",
                      f"{d} must be positive and divisible by n_groups={self.n_groups}")
@@ -70,7 +117,10 @@ class SchedulerConfig:
     eta: float = 0.0                           # DDIM noise (0 = deterministic)
 
     def __post_init__(self):
+        _check_types(self)
+        _at_most(self, {"num_train_timesteps": 100_000, "eta": 10.0})
         _require(self.num_train_timesteps >= 1, "SchedulerConfig.num_train_timesteps", "must be >= 1")
+        _require(self.clip_sample_range > 0, "SchedulerConfig.clip_sample_range", "must be positive")
         _require(self.beta_schedule in BETA_SCHEDULES, "SchedulerConfig.beta_schedule",
                  f"{self.beta_schedule!r} is not one of {BETA_SCHEDULES}")
         _require(self.prediction_type in PREDICTION_TYPES, "SchedulerConfig.prediction_type",
@@ -93,6 +143,8 @@ class HorizonConfig:
     n_action_steps: int = 8    # T_a, actions executed before re-planning
 
     def __post_init__(self):
+        _check_types(self)
+        _at_most(self, {"n_obs_steps": 256, "horizon": 1024})
         _require(self.n_obs_steps >= 1, "HorizonConfig.n_obs_steps", "T_o must be >= 1")
         _require(self.horizon >= 1, "HorizonConfig.horizon", "T_p must be >= 1")
         _require(1 <= self.n_action_steps <= self.horizon - self.n_obs_steps + 1, "HorizonConfig.n_action_steps",
@@ -116,10 +168,17 @@ class TrainConfig:
     seed: int = 0                      # seeds torch, numpy and the data order
 
     def __post_init__(self):
-        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        _check_types(self)
+        steps = 100_000_000
+        _at_most(self, {"batch_size": 65_536, "num_steps": steps, "grad_accum": 1024, "val_every": steps,
+                        "sample_every": steps, "checkpoint_every": steps, "warmup_steps": steps, "lr": 10.0,
+                        "ema_power": 10.0, "seed": 2**32 - 1, "weight_decay": 10.0})
         for name in ("batch_size", "num_steps", "grad_accum", "val_every", "sample_every", "checkpoint_every"):
             _require(getattr(self, name) >= 1, f"TrainConfig.{name}", "must be >= 1")
         _require(self.lr > 0, "TrainConfig.lr", "must be positive")
+        _require(self.weight_decay >= 0, "TrainConfig.weight_decay", "must be >= 0")
+        _require(all(0 <= b < 1 for b in self.betas), "TrainConfig.betas", f"must be in [0, 1), got {self.betas}")
+        _require(self.seed >= 0, "TrainConfig.seed", "must be >= 0")
         _require(self.warmup_steps >= 0, "TrainConfig.warmup_steps", "must be >= 0")
         _require(0 < self.ema_power, "TrainConfig.ema_power", "must be positive")
         _require(0 <= self.ema_max_decay < 1, "TrainConfig.ema_max_decay", "must be in [0, 1)")
@@ -140,8 +199,11 @@ class ObsConfig:
     image_feature_dim: int = 64                  # features per camera
 
     def __post_init__(self):
-        for name in ("lowdim_keys", "image_keys", "image_channels"):
-            object.__setattr__(self, name, tuple(getattr(self, name)))
+        _check_types(self)
+        _at_most(self, {"crop_size": 1024, "image_channels": 4096, "num_keypoints": 4096, "image_feature_dim": 8192})
+        for name in ("crop_size", "num_keypoints", "image_feature_dim"):
+            _require(getattr(self, name) >= 1, f"ObsConfig.{name}", "must be >= 1")
+        _require(all(c >= 1 for c in self.image_channels), "ObsConfig.image_channels", "must be >= 1")
         _require(bool(self.lowdim_keys or self.image_keys), "ObsConfig", "needs at least one obs key")
         for k in self.image_keys:
             _require(k.endswith("_image"), "ObsConfig.image_keys", f"{k!r} is not a <camera>_image key")
@@ -165,6 +227,8 @@ class DataConfig:
     image_cache_mib: int = 2048
 
     def __post_init__(self):
+        _check_types(self)
+        _at_most(self, {"num_workers": 64, "image_cache_mib": 1 << 20})
         _require(0 <= self.val_ratio < 1, "DataConfig.val_ratio", "must be in [0, 1)")
         _require(self.num_workers >= 0, "DataConfig.num_workers", "must be >= 0")
         _require(self.image_cache_mib >= 0, "DataConfig.image_cache_mib", "must be >= 0")
@@ -179,6 +243,14 @@ class Config:
     obs: ObsConfig = field(default_factory=ObsConfig)
     data: DataConfig = field(default_factory=DataConfig)
     name: str = "custom"               # the preset it came from, for records
+
+    def __post_init__(self):
+        hints = typing.get_type_hints(type(self))
+        for f in fields(self):
+            if f.name != "name":
+                _require(isinstance(getattr(self, f.name), hints[f.name]), f"Config.{f.name}",
+                         f"must be a {hints[f.name].__name__}, got {getattr(self, f.name)!r}")
+        _check_types(self)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict of str/int/float/bool/list, safe for ``torch.load(weights_only=True)``."""
@@ -197,6 +269,7 @@ class Config:
         kwargs = {}
         for key, value in d.items():
             if key in parts:
+                _require(isinstance(value, dict), f"Config.{key}", f"must be a mapping of fields, got {value!r}")
                 known = {f.name for f in fields(parts[key])}
                 unknown = set(value) - known
                 if unknown:
@@ -253,6 +326,8 @@ def with_overrides(cfg: Config, overrides: list[str]) -> Config:
     import json
 
     d = cfg.to_dict()
+    if isinstance(overrides, str):
+        raise ValueError(f"overrides must be a list of part.field=value strings, got the string {overrides!r}")
     for item in overrides:
         key, sep, raw = item.partition("=")
         part, dot, fld = key.partition(".")

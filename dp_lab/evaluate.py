@@ -6,7 +6,6 @@ demos' seeds (0, 1, 2, ...), so no evaluation episode is a training episode.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from pathlib import Path
@@ -16,8 +15,10 @@ import torch
 __all__ = ["evaluate_checkpoint", "save_video"]
 
 
-def save_video(result: dict, path: str | os.PathLike, ncols: int | None = None, fps: int = 20) -> Path:
-    """An mp4 grid of ``result["videos"]``, each framed green (success) or red (failure)."""
+def save_video(result: dict, path, ncols: int | None = None, fps: int = 20, overwrite: bool = False) -> Path:
+    """An mp4 grid of ``result["videos"]``, each framed green (success) or red (failure).
+
+    ``path`` replaces an existing file only with ``overwrite``, and only a video dp_lab wrote."""
     from .video import grid, overlay, write_mp4
 
     vids = result.get("videos") or []
@@ -25,19 +26,35 @@ def save_video(result: dict, path: str | os.PathLike, ncols: int | None = None, 
         raise ValueError("no episodes were recorded: pass video_episodes > 0")
     framed = [overlay(v["frames"], f"seed {v['seed']}: {'success' if v['success'] else 'failure'}", v["success"])
               for v in vids]
-    return write_mp4(path, grid(framed, ncols=ncols), fps=fps)
+    return write_mp4(path, grid(framed, ncols=ncols), fps=fps, overwrite=overwrite)
 
 
 def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed: int | None = None,
                         video: str | None = None, json_path: str | None = None, video_episodes: int = 4,
                         sampler: str | None = None, num_inference_steps: int | None = None,
                         n_action_steps: int | None = None, max_steps: int | None = None,
-                        progress: bool = True) -> dict:
-    """Evaluate ``checkpoint``'s EMA policy; returns the JSON-ready result (videos written, not returned)."""
+                        progress: bool = True, overwrite: bool = False) -> dict:
+    """Evaluate ``checkpoint``'s EMA policy; returns the JSON-ready result (videos written, not returned).
+
+    ``video`` (.mp4) and ``json_path`` are checked before any episode runs; they replace existing
+    files only with ``overwrite``, and only ones dp_lab wrote as a video and an evaluation.
+    """
+    from . import safety
     from .checkpoint import load_policy
+    from .data.robosuite_io import check_count
     from .sim.envs import EVAL_SEEDS_START
     from .sim.rollout import camera_size_of, evaluate, without_videos
+    from .video import video_output
 
+    check_count("episodes", episodes, 1, 100_000)
+    check_count("video_episodes", video_episodes, 0, 100_000)
+    if seed is not None:
+        check_count("seed", seed, 0, 2**31 - 1 - episodes)
+    if max_steps is not None:
+        check_count("max_steps", max_steps, 1, 100_000)
+    vid_out = video_output(video, overwrite, reads=[checkpoint]) if video else None
+    json_out = safety.Output(json_path, "eval", overwrite, reads=[checkpoint]) if json_path else None
+    safety.ready(vid_out, json_out)
     policy = load_policy(checkpoint)
     policy.configure_inference(sampler=sampler, num_inference_steps=num_inference_steps,
                                n_action_steps=n_action_steps)
@@ -48,14 +65,13 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
         res = evaluate(policy, task=cfg.data.task, robot=cfg.data.robot, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
                        camera_size=camera_size_of(policy), video_episodes=n_video, progress=progress)
     if video:
-        save_video(res, video)
+        save_video(res, vid_out)
     out = without_videos(res)
     out.update(checkpoint=str(checkpoint), config=cfg.name,
                sampler=getattr(policy, "_sampler", None) or cfg.scheduler.sampler,
                num_inference_steps=getattr(policy, "_inference_steps", None) or cfg.scheduler.num_inference_steps,
                n_action_steps=policy.n_action_steps, machine=f"{platform.processor() or platform.machine()}, "
                f"{os.cpu_count()} CPUs, torch {torch.__version__}")
-    if json_path:
-        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(json_path).write_text(json.dumps(out, indent=2))
+    if json_out:
+        safety.write_json(json_out, out)
     return out

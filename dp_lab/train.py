@@ -63,7 +63,38 @@ import os as _os
 import time as _time
 from pathlib import Path as _Path
 
-__all__ += ["open_replay_buffer", "images_in_memory", "train"]
+__all__ += ["open_replay_buffer", "images_in_memory", "train", "prepare_run"]
+
+RUN_FILES = ("checkpoint.pt", "metrics.jsonl")   # all that train writes into its --out folder
+
+
+def _cache_plan(path: _Path):
+    """(zarr path, Output to write it or None if it is up to date) for a dataset given as an hdf5.
+
+    The cache sits beside the hdf5 as ``<name>.zarr``. It is made again when the hdf5 changed (its
+    ``source_stamp`` differs), and never replaces a folder that is not a replay buffer dp_lab wrote.
+    """
+    from . import safety
+    from .data.replay_buffer import ReplayBuffer
+    from .data.robosuite_io import source_stamp
+
+    cache = path.with_suffix(".zarr")
+    if not path.is_file():
+        raise FileNotFoundError(f"dataset {path}: no such file")
+    if safety.mark_of(cache) == "replay_buffer":
+        try:
+            attrs = ReplayBuffer.open(cache).attrs
+        except (ValueError, FileNotFoundError):
+            attrs = {}
+        legacy = cache / "dp_lab_source.json"   # dp_lab <= 0.1 kept the stamp in a file
+        stamp = attrs.get("source_stamp") or (_json.loads(legacy.read_text()) if legacy.is_file() else None)
+        if stamp == source_stamp(path):
+            return cache, None
+    try:
+        return cache, safety.Output(cache, "replay_buffer", overwrite=True, reads=[path])
+    except safety.OutputError as exc:
+        raise safety.OutputError(f"can't cache {path} as {cache}: {exc}; or train on a .zarr made with "
+                                 "`python -m dp_lab to-zarr`") from None
 
 
 def open_replay_buffer(dataset: str | _os.PathLike, progress: bool = True):
@@ -73,17 +104,101 @@ def open_replay_buffer(dataset: str | _os.PathLike, progress: bool = True):
 
     path = _Path(dataset)
     if path.suffix in (".hdf5", ".h5"):
-        cache = path.with_suffix(".zarr")
-        st = path.stat()
-        source = {"file": path.name, "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
-        stamp = cache / "dp_lab_source.json"  # which hdf5 the cache was made from: a rewritten one is re-cached
-        if not cache.exists() or not stamp.exists() or _json.loads(stamp.read_text()) != source:
+        cache, out = _cache_plan(path)
+        if out is not None:
             if progress:
-                print(f"caching {path} as {cache} ({'first use' if not cache.exists() else 'the hdf5 changed'})")
-            hdf5_to_zarr(path, cache, overwrite=cache.exists())
-            stamp.write_text(_json.dumps(source))
+                print(f"caching {path} as {cache} ({'the hdf5 changed' if out.seen else 'first use'})")
+            hdf5_to_zarr(path, out)
         path = cache
     return ReplayBuffer.open(path)
+
+
+def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False):
+    """Decide, before any work, what ``train`` does with ``out_dir``; refuse in one line what it must not do.
+
+    Returns ``(checkpoint or None, Output or None)``: the checkpoint to resume from, and, when a run is
+    started afresh over an existing one (``resume="never"`` with ``overwrite``), the Output the new run is
+    trained into and then swapped in for the old one (a kill before the end leaves the old run whole).
+    ``resume``: ``"auto"`` (True) resumes a checkpoint if there is one; ``"never"`` (False) refuses one
+    unless ``overwrite``; ``"must"`` needs one and may extend it to a new ``train.num_steps``.
+    """
+    from . import safety
+    from .checkpoint import CheckpointError, load_checkpoint
+
+    mode = {True: "auto", False: "never"}.get(resume, resume)
+    if mode not in ("auto", "never", "must"):
+        raise ValueError(f"resume must be True, False, 'auto', 'never' or 'must', got {resume!r}")
+    out = _Path(out_dir)
+    if out.is_symlink():
+        raise safety.OutputError(f"{out} is a symbolic link; give the real folder as --out")
+    safety.check_reads(out, reads)
+    if out.exists() and not out.is_dir():
+        raise safety.OutputError(f"{out} is a file; --out names a folder for checkpoint.pt and metrics.jsonl")
+    ckpt_path = out / "checkpoint.pt"
+    if ckpt_path.exists() or ckpt_path.is_symlink():
+        kind = safety.mark_of(ckpt_path)
+        if kind != "checkpoint":
+            what = "an exported copy (EMA weights only), which can't resume" if kind == "export" else \
+                "not a dp_lab training checkpoint"
+            raise CheckpointError(f"{ckpt_path} is {what}, so it was left alone; train into a new --out")
+        ckpt = load_checkpoint(ckpt_path)
+        if mode == "never":
+            if not overwrite:
+                raise safety.OutputError(
+                    f"{out} already holds a run (step {ckpt['step']} of {ckpt['config']['train']['num_steps']}): "
+                    "drop --no-resume to resume it, pass --overwrite to start afresh in its place, or choose a "
+                    "new --out")
+            return None, safety.Output(out, "train_run", overwrite=True, reads=reads)
+        _check_resumable(ckpt, ckpt_path, cfg, extend=mode == "must")
+        return ckpt, None
+    if mode == "must":
+        raise safety.OutputError(f"--resume: {out} holds no checkpoint to resume; drop --resume to start a run")
+    if out.is_dir() and any(out.iterdir()) and safety.mark_of(out) != "train_run":
+        first = sorted(out.iterdir())[0].name
+        raise safety.OutputError(f"{out} is a folder dp_lab did not make (it holds {first!r}); train writes only "
+                                 "into a new, empty or dp_lab run folder: choose a new --out")
+    return None, None
+
+
+def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
+    """Refuse to resume a checkpoint of another config, naming every field that differs."""
+    old, new = ckpt["config"], cfg.to_dict()
+    diff = []
+    for part, fields_ in new.items():
+        if not isinstance(fields_, dict):
+            continue
+        for f, v in fields_.items():
+            was = old.get(part, {}).get(f) if isinstance(old.get(part), dict) else None
+            if was != v and not (extend and (part, f) == ("train", "num_steps")):
+                diff.append(f"{part}.{f} was {was!r}, now {v!r}")
+    if diff:
+        raise ValueError(f"{path} was trained with another config: {'; '.join(diff)}. Resume with the same "
+                         "config, or train into a new --out")
+    if old["train"]["num_steps"] != new["train"]["num_steps"]:
+        if not extend:
+            raise ValueError(f"{path} was trained for train.num_steps={old['train']['num_steps']}, now "
+                             f"{new['train']['num_steps']}: pass --resume (resume='must') to extend the run")
+        if new["train"]["num_steps"] < int(ckpt["step"]):
+            raise ValueError(f"{path} is at step {ckpt['step']} already; train.num_steps="
+                             f"{new['train']['num_steps']} would end before it")
+
+
+def _truncate_metrics(path: _Path, step: int) -> None:
+    """Keep only the rows of ``path`` up to ``step`` (a killed run's later rows, and a torn last line, go)."""
+    from . import safety
+
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines()
+    keep = []
+    for line in lines:
+        try:
+            if _json.loads(line)["step"] <= step:
+                keep.append(line)
+        except (ValueError, KeyError, TypeError):
+            pass
+    if keep != lines:
+        safety.replace_text(path, "".join(x + "\n" for x in keep))
 
 
 def split_ids(buf, cfg) -> tuple[list[int], list[int]]:
@@ -101,10 +216,24 @@ def split_ids(buf, cfg) -> tuple[list[int], list[int]]:
 
 
 def episode_rows(buf, keys, ids) -> dict:
-    """{key: (N, D) float tensor} of every step of episodes ``ids``: what the normalizers are fitted on."""
+    """{key: (N, D) float tensor} of every step of episodes ``ids``: what the normalizers are fitted on.
+
+    Raises a DatasetError naming the episode (and its demo) if a value is NaN, inf or absurd.
+    """
+    from .data.robosuite_io import check_values
+
     ends = buf.episode_ends
     starts = [0] + ends[:-1].tolist()
-    return {k: torch.cat([torch.as_tensor(buf[k][starts[i]:ends[i]]) for i in ids]).float() for k in keys}
+    demos = buf.attrs.get("demos") or []
+    out = {}
+    for k in keys:
+        rows = []
+        for i in ids:
+            x = buf[k][starts[i]:ends[i]]
+            check_values(f"{buf.path}: episode {i}" + (f" ({demos[i]})" if i < len(demos) else ""), k, x)
+            rows.append(torch.as_tensor(x))
+        out[k] = torch.cat(rows).float()
+    return out
 
 
 def images_in_memory(buf, keys, budget_mib: float, copies: int = 1, log=print) -> dict:
@@ -170,30 +299,63 @@ def _check_finite(batch: dict, step: int) -> None:
         raise FloatingPointError(f"step {step}: the batch has NaN or inf in {bad}; check the dataset")
 
 
-def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume: bool = True,
-          progress: bool = True, stop_at: int | None = None, log=print) -> dict:
+def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume: bool | str = True,
+          progress: bool = True, stop_at: int | None = None, log=print, overwrite: bool = False) -> dict:
     """Train a DiffusionPolicy on ``dataset`` (zarr, or image hdf5) into ``out_dir``.
 
-    Writes ``out_dir/checkpoint.pt`` and ``out_dir/metrics.jsonl`` (one JSON object per logged step).
-    If ``out_dir`` already holds a checkpoint of the same config and ``resume``, training continues
-    from it. ``stop_at`` ends this call after that many steps (with a checkpoint), as an interruption
-    would; calling again resumes. Returns a summary dict (steps, wall time, last metrics, checkpoint).
+    Writes ``out_dir/checkpoint.pt`` and ``out_dir/metrics.jsonl`` (one JSON object per logged step),
+    and nothing else. ``resume`` and ``overwrite`` are as in :func:`prepare_run`, which checks
+    ``out_dir`` before any work: by default a checkpoint of the same config there is resumed.
+    ``stop_at`` ends this call after that many steps (with a checkpoint), as an interruption would;
+    calling again resumes. Returns a summary dict (steps, wall time, last metrics, checkpoint).
     """
+    from contextlib import ExitStack
+
+    from . import safety
+
+    rank, world = _dist()
+    if cfg.train.batch_size % world:
+        raise ValueError(f"TrainConfig.batch_size={cfg.train.batch_size} must be divisible by the {world} processes")
+    dataset = _Path(dataset)
+    cache = _cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
+    reads = [dataset, cache[0]]
+    ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite)
+    if rank == 0:
+        safety.ready(fresh or safety.Output(_Path(out_dir) / RUN_FILES[0], "checkpoint", overwrite=True), cache[1])
+    with ExitStack() as stack:
+        run_dir = _Path(out_dir)
+        if fresh is not None:   # a new run in place of an old one: trained aside, swapped in at the end
+            run_dir = stack.enter_context(fresh.write()) if rank == 0 else run_dir
+        if rank == 0:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            stack.enter_context(safety.lock_dir(run_dir, wait=False, what="trained"))
+            if safety.mark_of(run_dir) != "train_run":
+                safety.stamp_dir(run_dir, "train_run", entries=list(RUN_FILES))
+            _truncate_metrics(run_dir / "metrics.jsonl", int(ckpt["step"]) if ckpt else 0)
+        try:
+            summary = _train(cfg, dataset, run_dir, ckpt, progress, stop_at, log, rank, world)
+        except KeyboardInterrupt:
+            if fresh is not None:
+                raise KeyboardInterrupt(f"nothing of the new run was kept; {out_dir} is as it was") from None
+            done = [p for p in safety.committed() if p.parent == run_dir.absolute()]
+            raise KeyboardInterrupt(f"the checkpoint in {run_dir} is kept: run the same command to resume" if done
+                                    else "no checkpoint was written yet") from None
+    summary["checkpoint"] = str(_Path(out_dir) / RUN_FILES[0])
+    return summary
+
+
+def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: bool, stop_at: int | None, log,
+           rank: int, world: int) -> dict:
     from tqdm.auto import tqdm
 
-    from .checkpoint import load_checkpoint, save_checkpoint
-    from .config import Config
+    from .checkpoint import save_checkpoint
     from .data.sampler import SequenceDataset, SequenceSampler
     from .ema import EMA
     from .policy import DiffusionPolicy
 
-    rank, world = _dist()
     device = _device()
     tc, hc = cfg.train, cfg.horizon
-    if tc.batch_size % world:
-        raise ValueError(f"TrainConfig.batch_size={tc.batch_size} must be divisible by the {world} processes")
-    out_dir = _Path(out_dir)
-    ckpt_path = out_dir / "checkpoint.pt"
+    ckpt_path = out_dir / RUN_FILES[0]
     seed_everything(tc.seed + rank)
 
     # -- data -------------------------------------------------------------------------------
@@ -228,6 +390,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     # -- model, optimiser, EMA ---------------------------------------------------------------
     policy = DiffusionPolicy(cfg, shapes)
     policy.fit_normalizers(episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, train_ids))
+    episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, val_ids)   # checked too, though not fitted on
     policy.to(device)
     opt = make_optimizer(policy.parameters(), tc)
     sched = make_lr_schedule(opt, tc.warmup_steps, tc.num_steps)
@@ -235,13 +398,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     step, elapsed = 0, 0.0
     resumed_noise = None
 
-    if resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path, map_location=device)
-        if ckpt["config"] != cfg.to_dict():
-            old = Config.from_dict(ckpt["config"])
-            diff = [f for f in cfg.to_dict() if ckpt["config"].get(f) != cfg.to_dict()[f]]
-            raise ValueError(f"{ckpt_path} was trained with another config (differs in {diff}; it was "
-                             f"{old.name!r}); use a new output folder or delete the checkpoint")
+    if ckpt is not None:
         if ckpt["shapes"] != shapes:
             raise ValueError(f"{ckpt_path} was trained on data of shapes {ckpt['shapes']}, this dataset has {shapes}")
         policy.load_state_dict(ckpt["model"])

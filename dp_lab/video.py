@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import itertools
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["overlay", "grid", "write_mp4", "read_mp4", "show"]
+__all__ = ["overlay", "grid", "video_output", "write_mp4", "read_mp4", "show"]
 
 GREEN, RED, GREY = (40, 200, 60), (220, 40, 40), (150, 150, 150)
 
@@ -103,18 +102,30 @@ def _mediapy():
     return mediapy
 
 
-def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: int = 20) -> Path:
+def video_output(path, overwrite: bool = False, reads=()):
+    """The checked output for an .mp4 (see :mod:`dp_lab.safety`): make it before the work that films."""
+    from . import safety
+
+    if isinstance(path, safety.Output):
+        return safety.as_output(path, "video")
+    if Path(path).suffix.lower() != ".mp4":
+        raise ValueError(f"write_mp4: {path} should end in .mp4.")
+    return safety.Output(path, "video", overwrite=overwrite, reads=reads)
+
+
+def write_mp4(path, frames: Iterable[np.ndarray], fps: int = 20, overwrite: bool = False) -> Path:
     """Write ``frames`` (any iterable, e.g. a generator) to ``path``, an .mp4 (H.264, yuv420p).
 
-    Complete or not at all: frames stream to a temporary file beside ``path``, which is renamed over
-    ``path`` (replacing any old file) once ffmpeg has finished. On any error, a bad frame or an
-    exception from the generator half-way included, the temporary file is removed and ``path`` is
-    untouched. Frames with an odd height or width get one black row or column, so every player can
-    show them. Returns the path.
+    Complete or not at all: frames stream to a temporary file beside ``path``, which is renamed into
+    place once ffmpeg has finished. An existing ``path`` is replaced only with ``overwrite`` and only
+    if it is a video dp_lab wrote (``path`` may also be a checked :func:`video_output`). On any error,
+    a bad frame or an exception from the generator half-way included, the temporary file is removed
+    and ``path`` is untouched. Frames with an odd height or width get one black row or column, so
+    every player can show them. Returns the path.
     """
-    path = Path(path)
-    if path.suffix.lower() != ".mp4":
-        raise ValueError(f"write_mp4: {path} should end in .mp4.")
+    from . import safety
+
+    out = video_output(path, overwrite)
     if fps <= 0:
         raise ValueError(f"write_mp4: fps must be > 0, got {fps}.")
     media = _mediapy()
@@ -126,22 +137,16 @@ def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: int = 
     shape = first.shape
     h, w = shape[:2]
     pad = ((0, h % 2), (0, w % 2), (0, 0))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.mp4", dir=path.parent)
-    os.close(fd)
-    try:
-        with media.VideoWriter(tmp, shape=(h + h % 2, w + w % 2), fps=fps) as writer:
+    with out.write() as tmp:
+        with media.VideoWriter(tmp, shape=(h + h % 2, w + w % 2), fps=fps,
+                               ffmpeg_args=safety.mp4_args("video")) as writer:
             for i, f in enumerate(itertools.chain([first], it)):
                 f = np.asarray(f)
                 if f.dtype != np.uint8 or f.shape != shape:
                     raise ValueError(f"write_mp4: frame {i} is {f.dtype} {f.shape}; every frame must be uint8 "
                                      f"{shape} like frame 0.")
                 writer.add_image(np.pad(f, pad) if h % 2 or w % 2 else f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return out.shown
 
 
 def read_mp4(path: str | os.PathLike) -> np.ndarray:

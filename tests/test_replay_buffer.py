@@ -5,12 +5,15 @@ import os
 import pickle
 import signal
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
 import zarr
 
-from dp_lab.data import ReplayBuffer, replay_buffer
+from dp_lab import safety
+from dp_lab.data import ReplayBuffer
+from dp_lab.safety import OutputError
 
 H, W = 16, 20
 LENGTHS = (5, 7, 3)
@@ -140,7 +143,7 @@ def test_inconsistent_episodes_name_the_episode(tmp_path, break_it, match):
 def test_refuses_to_overwrite_unless_asked(tmp_path):
     path = tmp_path / "b.zarr"
     ReplayBuffer.write(path, make_episodes((4, 4)))
-    with pytest.raises(FileExistsError, match="overwrite=True"):
+    with pytest.raises(OutputError, match="overwrite=True"):
         ReplayBuffer.write(path, make_episodes((9,)))
     assert ReplayBuffer.open(path).n_steps == 8                              # untouched
     with pytest.raises(RuntimeError):                                        # a failed overwrite keeps the old one
@@ -152,25 +155,33 @@ def test_refuses_to_overwrite_unless_asked(tmp_path):
 
 
 def test_interrupt_between_the_renames_restores_the_old_buffer(tmp_path, monkeypatch):
+    """Without an atomic exchange (renameat2), a folder is replaced by two renames; an interrupt
+    between them puts the old buffer back."""
     path = tmp_path / "b.zarr"
     ReplayBuffer.write(path, make_episodes((4, 4)))
-    calls = []
+    real_rename, calls = os.rename, []
 
-    class InterruptedOS:   # the module's view of os: its 2nd rename (new buffer into place) is interrupted
+    def no_exchange(src, dst, flag):
+        if flag == safety._EXCHANGE:
+            raise OSError(38, "no exchange here")
+        return real_rename(src, dst)
+
+    class InterruptedOS:   # the safety module's view of os (zarr's own renames stay untouched)
         def __getattr__(self, name):
             return getattr(os, name)
 
-        def replace(self, src, dst):
-            calls.append(dst)
-            if len(calls) == 2:
+        def rename(self, src, dst):
+            calls.append(Path(dst).name)
+            if len(calls) == 2:   # the new buffer into place
                 raise KeyboardInterrupt
-            os.replace(src, dst)
+            real_rename(src, dst)
 
-    monkeypatch.setattr(replay_buffer, "os", InterruptedOS())   # zarr's own renames stay untouched
+    monkeypatch.setattr(safety, "_rename", no_exchange)
+    monkeypatch.setattr(safety, "os", InterruptedOS())
     with pytest.raises(KeyboardInterrupt):
         ReplayBuffer.write(path, make_episodes((9,)), overwrite=True)
     monkeypatch.undo()
-    assert len(calls) == 3   # old aside, (interrupted) new in, old back
+    assert calls == ["b.zarr.old", "b.zarr", "b.zarr"]   # old aside, (interrupted) new in, old back
     assert ReplayBuffer.open(path).n_steps == 8 and [p.name for p in tmp_path.iterdir()] == ["b.zarr"]
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from dp_lab.data import robosuite_io as rio
 from dp_lab.data.replay_buffer import ReplayBuffer
+from dp_lab.safety import OutputError
 
 CAMS = ("agentview", "robot0_eye_in_hand")
 
@@ -142,8 +143,12 @@ def test_a_file_gathered_by_robosuites_own_script_goes_through(tmp_path):
     out = tmp_path / "teleop"
     out.mkdir()
     gather_demonstrations_as_hdf5(str(raw), str(out), json.dumps({"env_name": "Lift", "robots": "Panda"}))
-    path = out / "demo.hdf5"
-    rio.convert(path)
+    theirs = out / "demo.hdf5"
+    before = theirs.read_bytes()
+    with pytest.raises(OutputError, match="not recorded by dp_lab.*pass --out"):
+        rio.convert(theirs)                      # robosuite's file is never changed in place ...
+    path = rio.convert(theirs, out=tmp_path / "demo.hdf5")   # ... but converted into a copy
+    assert theirs.read_bytes() == before
     image = rio.states_to_obs(path, "image.hdf5", camera_names=("agentview",), camera_height=32, camera_width=32,
                               workers=1, progress=False)
     with h5py.File(image) as f:
@@ -241,7 +246,7 @@ def test_interrupted_run_leaves_nothing(pipeline, tmp_path, monkeypatch):
 
 
 def test_existing_output_is_not_overwritten(pipeline):
-    with pytest.raises(FileExistsError, match="overwrite"):
+    with pytest.raises(OutputError, match="overwrite"):
         rio.states_to_obs(pipeline["demo"], pipeline["image"], workers=1)
 
 

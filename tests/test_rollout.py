@@ -19,6 +19,7 @@ from dp_lab.sim.envs import EVAL_SEEDS_START, make_env, reset_seeded
 from dp_lab.sim.experts import expert_rng, make_expert
 from dp_lab.sim.rollout import (STACK_PHASES, ObsHistory, Policy, StackPhaseTracker, camera_names_for, evaluate,
                                 run_rollout, stack_phase, wilson_interval, without_videos)
+from dp_lab.safety import OutputError
 from dp_lab.video import grid, overlay, read_mp4, write_mp4
 
 needs_gl = pytest.mark.skipif(
@@ -298,9 +299,13 @@ def test_write_mp4_round_trips_and_leaves_nothing_on_failure(tmp_path):
         write_mp4(tmp_path / "bad.mp4", frames[:3] + [np.zeros((16, 16, 3), np.uint8)])
     assert sorted(p.name for p in Path(tmp_path).iterdir()) == ["odd.mp4", "v.mp4"]  # no partial files
     old = path.read_bytes()
+    with pytest.raises(OutputError, match="already exists"):
+        write_mp4(path, frames)   # not without overwrite
     with pytest.raises(RuntimeError):
-        write_mp4(path, broken())
+        write_mp4(path, broken(), overwrite=True)
     assert path.read_bytes() == old  # a failed rewrite leaves the old file
+    write_mp4(path, frames[:2], overwrite=True)
+    assert read_mp4(path).shape[0] == 2
 
 
 def test_video_module_knows_nothing_of_robosuite():

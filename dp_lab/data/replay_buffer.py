@@ -31,11 +31,12 @@ Chunks and compression:
   compressed with Blosc zstd and byte-shuffle, which groups the bytes of floats.
 
 Writing is streamed and atomic. ``write`` appends one episode at a time (arrays are resized as it
-goes), so a dataset larger than RAM can be written. Everything goes into a temporary sibling
-directory that is renamed into place only once the last episode is written; if anything fails, or
-the user presses Ctrl-C, the temporary directory is removed and nothing is left at ``path``. (A
-Ctrl-C during an episode's write is held until zarr's I/O thread has finished that write, so the
-removal cannot race with files still being created.)
+goes), so a dataset larger than RAM can be written. It writes through :mod:`dp_lab.safety`: into a
+temporary sibling directory that is renamed into place only once the last episode is written; if
+anything fails, or the user presses Ctrl-C, the temporary directory is removed and nothing is left at
+``path``, and an existing ``path`` is replaced only if it is a replay buffer dp_lab wrote. (A Ctrl-C
+during an episode's write is held until zarr's I/O thread has finished that write, so the removal
+cannot race with files still being created.)
 
 Reading is lazy and read-only. ``buf[key]`` is the zarr array itself and reads nothing until it is
 sliced. A ``ReplayBuffer`` pickles as its path and re-opens its zarr handles in each process, so it is
@@ -47,17 +48,16 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 import signal
-import tempfile
 import threading
-import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numcodecs
 import numpy as np
 import zarr
+
+from .. import safety
 
 __all__ = ["ReplayBuffer"]
 
@@ -148,15 +148,6 @@ def _finish_before_ctrl_c():
                 previous(signal.SIGINT, None)   # Python's default handler raises KeyboardInterrupt
             elif previous == signal.SIG_DFL:
                 raise KeyboardInterrupt
-
-
-def _remove(path: Path):
-    """rmtree that retries briefly: zarr may still be finishing a write after an error."""
-    for _ in range(5):
-        shutil.rmtree(path, ignore_errors=True)
-        if not path.exists():
-            return
-        time.sleep(0.1)
 
 
 class ReplayBuffer:
@@ -283,15 +274,17 @@ class ReplayBuffer:
 
     # -- writing -----------------------------------------------------------------------------
     @classmethod
-    def write(cls, path: str | os.PathLike, episodes: Iterable[Mapping[str, np.ndarray]], zarr_format: int = 2,
-              attrs: dict | None = None, overwrite: bool = False) -> "ReplayBuffer":
+    def write(cls, path: "str | os.PathLike | safety.Output", episodes: Iterable[Mapping[str, np.ndarray]],
+              zarr_format: int = 2, attrs: dict | None = None, overwrite: bool = False,
+              reads=()) -> "ReplayBuffer":
         """Write ``episodes`` (each {key: (T_i, ...)}) to a new buffer at ``path`` and open it.
 
         Episodes are consumed one at a time, so ``episodes`` can be a generator over data larger than
         RAM. ``attrs`` (JSON-serialisable) become the root attrs. Nothing appears at ``path`` unless
-        every episode was written; an existing ``path`` is replaced only with ``overwrite=True``.
+        every episode was written; an existing ``path`` is replaced only with ``overwrite=True`` and
+        only if dp_lab wrote it as a replay buffer. ``reads`` are inputs it must never replace;
+        ``path`` may be a :class:`dp_lab.safety.Output` the caller checked before its own work.
         """
-        path = Path(path)
         if zarr_format not in (2, 3):
             raise ValueError(f"zarr_format must be 2 or 3, got {zarr_format!r}")
         attrs = dict(attrs or {})
@@ -299,26 +292,10 @@ class ReplayBuffer:
             json.dumps(attrs)
         except TypeError as err:
             raise ValueError(f"attrs must be JSON-serialisable ({err}); store e.g. env_args as a JSON string") from err
-        if path.exists() and not overwrite:
-            raise FileExistsError(f"'{path}' already exists; pass overwrite=True to replace it, or pick another path")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f"{path.name}.tmp-{os.getpid()}-", dir=path.parent))
-        old = None   # with overwrite=True, the previous buffer waits here until the new one is in place
-        try:
+        out = safety.as_output(path, "replay_buffer", overwrite=overwrite, reads=reads)
+        with out.write() as tmp:   # removed on any error, KeyboardInterrupt included
             cls._write_into(tmp, episodes, zarr_format, attrs)
-            if path.exists():
-                old = Path(tempfile.mkdtemp(prefix=f"{path.name}.old-", dir=path.parent))
-                os.replace(path, old / "old")
-            os.replace(tmp, path)
-        except BaseException:   # includes KeyboardInterrupt: leave nothing partial behind
-            _remove(tmp)
-            if old is not None and (old / "old").exists() and not path.exists():
-                os.replace(old / "old", path)   # interrupted between the two renames: put the old one back
-            raise
-        finally:
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        return cls.open(path)
+        return cls.open(out.shown)
 
     @staticmethod
     def _write_into(tmp: Path, episodes: Iterable[Mapping[str, np.ndarray]], zarr_format: int, attrs: dict):

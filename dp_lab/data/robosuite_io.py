@@ -26,14 +26,16 @@ The data path's first three steps, each a function and a command (``python -m dp
    demos are spread over worker processes, and render settings are re-applied after every reload.
 
 Demos are read in numeric order (``demo_0``/``demo_1`` first, ``demo_10`` after ``demo_9``). Every
-output is written to a temporary path and renamed at the end, so an error or Ctrl-C leaves nothing
-partial behind. Bad input raises :class:`DatasetError`, naming the file, the demo and the key.
+output goes through :mod:`dp_lab.safety`: checked before the work, written to a temporary path and
+renamed at the end (an error, Ctrl-C or a kill leaves nothing partial behind), and never over a file
+dp_lab did not make or over an input. Bad input raises :class:`DatasetError`, naming the file, the demo
+and the key; a run whose scripted demos fail raises :class:`CollectionError`.
 
 A demo recorded by hand with robosuite's keyboard teleop goes through unchanged::
 
     python -m robosuite.scripts.collect_human_demonstrations --environment Lift --robots Panda \\
         --device keyboard --directory demos/
-    python -m dp_lab convert --dataset demos/<timestamp>/demo.hdf5
+    python -m dp_lab convert --dataset demos/<timestamp>/demo.hdf5 --out demos/demo.hdf5
     python -m dp_lab states-to-obs --dataset demos/<timestamp>/demo.hdf5 --output-name image.hdf5
 """
 
@@ -48,16 +50,15 @@ import multiprocessing
 import os
 import re
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Iterator, Sequence
 
 import h5py
 import numpy as np
 
-from .atomic import atomic_output
+from .. import safety
 
-__all__ = ["DatasetError", "demo_keys", "read_env_args", "check_demos", "record_demos", "gather_demos",
+__all__ = ["DatasetError", "CollectionError", "demo_keys", "read_env_args", "check_demos", "record_demos", "gather_demos",
            "convert", "states_to_obs", "DEFAULT_CAMERAS", "iter_demos"]
 
 DEFAULT_CAMERAS = ("agentview", "robot0_eye_in_hand")
@@ -69,9 +70,25 @@ class DatasetError(ValueError):
     """A dataset file that can't be used, with the file, demo and key it is about."""
 
 
+class CollectionError(RuntimeError):
+    """Too few scripted demos succeeded; nothing was written."""
+
+
 # ------------------------------------------------------------------------------------------------
 # Reading and checking
 # ------------------------------------------------------------------------------------------------
+
+MAX_DEMOS = 100_000   # a sane cap on demo counts and indices
+
+
+def check_count(name: str, value, lo: int, hi: int) -> int:
+    """``value`` as an int in [lo, hi], or a ValueError naming ``name`` (bools and floats refused)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be a whole number, got {value!r}")
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} must be in [{lo}, {hi}], got {value}")
+    return int(value)
+
 
 def _open(path: str | os.PathLike, mode: str = "r") -> h5py.File:
     path = Path(path)
@@ -79,7 +96,11 @@ def _open(path: str | os.PathLike, mode: str = "r") -> h5py.File:
         raise DatasetError(f"{path}: no such file")
     if not h5py.is_hdf5(path):
         raise DatasetError(f"{path}: not an HDF5 file; expected a robosuite demo.hdf5 or a robomimic hdf5")
-    f = h5py.File(path, mode)
+    try:
+        f = h5py.File(path, mode)
+    except OSError as exc:
+        raise DatasetError(f"{path}: can't be read as HDF5 ({str(exc).split('(')[-1].rstrip(')')}); it may be "
+                           "truncated or corrupt: make it again") from None
     if "data" not in f or not isinstance(f["data"], h5py.Group):
         f.close()
         raise DatasetError(f"{path}: not a robosuite or robomimic dataset: it has no 'data' group "
@@ -146,7 +167,7 @@ def iter_demos(path: str | os.PathLike, keys: Sequence[str] | None = None) -> It
 # 1. Recording
 # ------------------------------------------------------------------------------------------------
 
-def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_info: dict,
+def gather_demos(raw_dir: str | os.PathLike, out_path: "str | os.PathLike | safety.Output", env_info: dict,
                  seeds: Sequence[int] | None = None, keep: Sequence[bool] | None = None,
                  overwrite: bool = False) -> Path:
     """Gather DataCollectionWrapper's episode folders into one robosuite ``demo.hdf5``.
@@ -159,9 +180,16 @@ def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_in
     keeps an episode that was a success at *any* step, so a Stack episode where cubeA sat on cubeB for
     a moment and then fell off counts. The recorder passes ``keep`` = success at the last step.
     """
+    out = safety.as_output(out_path, "demo", overwrite=overwrite, reads=[raw_dir])
+    with out.write() as tmp:
+        _gather_into(tmp, Path(raw_dir), env_info, seeds, keep)
+    return out.shown
+
+
+def _gather_into(tmp: Path, raw_dir: Path, env_info: dict, seeds, keep, attrs: dict | None = None) -> None:
+    """Write the kept episodes in ``raw_dir`` into a new hdf5 at ``tmp`` (``attrs`` go on ``data``)."""
     import robosuite
 
-    raw_dir = Path(raw_dir)
     # the wrapper names folders ep_<seconds>_<fraction> from time.time(): sort by that time
     eps = sorted((p for p in raw_dir.iterdir() if p.is_dir() and p.name.startswith("ep_")),
                  key=lambda p: float(".".join(p.name.split("_")[1:3])))
@@ -169,40 +197,40 @@ def gather_demos(raw_dir: str | os.PathLike, out_path: str | os.PathLike, env_in
         raise ValueError(f"{raw_dir}: {len(eps)} episode folders but {len(seeds)} seeds")
     if keep is not None and len(keep) != len(eps):
         raise ValueError(f"{raw_dir}: {len(eps)} episode folders but {len(keep)} keep flags")
-    with atomic_output(out_path, overwrite=overwrite) as tmp:
-        with h5py.File(tmp, "w") as f:
-            grp = f.create_group("data")
-            n = 0
-            env_name = None
-            for i, ep in enumerate(eps):
-                states, actions, success = [], [], False
-                for part in sorted(ep.glob("state_*.npz")):
-                    d = np.load(part, allow_pickle=True)
-                    env_name = str(d["env"])
-                    states.extend(d["states"])
-                    actions.extend(a["actions"] for a in d["action_infos"])
-                    success = success or bool(d["successful"])
-                if not states or not (success if keep is None else keep[i]):
-                    continue
-                del states[-1]
-                if len(states) != len(actions):
-                    raise DatasetError(f"{ep}: {len(states)} states but {len(actions)} actions")
-                n += 1
-                g = grp.create_group(f"demo_{n}")
-                g.attrs["model_file"] = (ep / "model.xml").read_text()
-                if seeds is not None:
-                    g.attrs["seed"] = int(seeds[i])
-                g.create_dataset("states", data=np.asarray(states))
-                g.create_dataset("actions", data=np.asarray(actions))
-            if n == 0:
-                raise DatasetError(f"{raw_dir}: no successful episodes to gather")
-            now = datetime.datetime.now()
-            grp.attrs["date"] = f"{now.month}-{now.day}-{now.year}"
-            grp.attrs["time"] = f"{now.hour}:{now.minute}:{now.second}"
-            grp.attrs["repository_version"] = robosuite.__version__
-            grp.attrs["env"] = env_name
-            grp.attrs["env_info"] = json.dumps(env_info)
-    return Path(out_path)
+
+    with h5py.File(tmp, "w") as f:
+        grp = f.create_group("data")
+        n = 0
+        env_name = None
+        for i, ep in enumerate(eps):
+            states, actions, success = [], [], False
+            for part in sorted(ep.glob("state_*.npz")):
+                d = np.load(part, allow_pickle=True)
+                env_name = str(d["env"])
+                states.extend(d["states"])
+                actions.extend(a["actions"] for a in d["action_infos"])
+                success = success or bool(d["successful"])
+            if not states or not (success if keep is None else keep[i]):
+                continue
+            del states[-1]
+            if len(states) != len(actions):
+                raise DatasetError(f"{ep}: {len(states)} states but {len(actions)} actions")
+            n += 1
+            g = grp.create_group(f"demo_{n}")
+            g.attrs["model_file"] = (ep / "model.xml").read_text()
+            if seeds is not None:
+                g.attrs["seed"] = int(seeds[i])
+            g.create_dataset("states", data=np.asarray(states))
+            g.create_dataset("actions", data=np.asarray(actions))
+        if n == 0:
+            raise DatasetError(f"{raw_dir}: no successful episodes to gather")
+        now = datetime.datetime.now()
+        grp.attrs["date"] = f"{now.month}-{now.day}-{now.year}"
+        grp.attrs["time"] = f"{now.hour}:{now.minute}:{now.second}"
+        grp.attrs["repository_version"] = robosuite.__version__
+        grp.attrs["env"] = env_name
+        grp.attrs["env_info"] = json.dumps(env_info)
+        grp.attrs.update(attrs or {})
 
 
 def _collection_wrapper(env, directory: str, action_noise: float):
@@ -244,43 +272,48 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     from ..sim.envs import default_controller_config, make_env
     from ..sim.experts import make_expert, run_episode
 
-    if n_demos < 1:
-        raise ValueError(f"n_demos must be >= 1, got {n_demos}")
+    check_count("n_demos", n_demos, 1, MAX_DEMOS)
+    check_count("seed_start", seed_start, 0, 2**31 - 1)
+    if max_steps is not None:
+        check_count("max_steps", max_steps, 1, 100_000)
+    if not (np.isfinite(action_noise) and 0 <= action_noise <= 1):
+        raise ValueError(f"action_noise must be in [0, 1] (a std in action units), got {action_noise}")
+    out = safety.as_output(out_path, "demo", overwrite=overwrite)
+    safety.ready(out)
     max_steps = max_steps or {"Lift": 150, "Stack": 300}.get(task, 300)
     max_attempts = max_attempts or 2 * n_demos + 10
     controller = default_controller_config(robot)
     env_info = {"env_name": task, "robots": robot, "controller_configs": controller, "control_freq": 20}
-    # (the noise level is recorded in data.attrs["dp_lab_action_noise"] below)
     env = make_env(task, robot=robot, controller_configs=controller, control_freq=20)
-    raw = Path(tempfile.mkdtemp(prefix="dp_lab_raw_"))
     tried, seeds, lengths, kept = [], [], [], []
     bar = tqdm(total=n_demos, desc=f"collect {task}", disable=not progress)
     try:
-        # The wrapper reloads the model from its own XML on every reset (that XML is the demo's
-        # model_file), records states and actions on every step, and flushes an episode on the next reset.
-        wrapped = _collection_wrapper(env, str(raw), action_noise)
-        while len(seeds) < n_demos and len(tried) < max_attempts:
-            seed = seed_start + len(tried)
-            tried.append(seed)
-            if action_noise > 0:
-                wrapped.noise_rng = np.random.default_rng([0xD1A7, seed])
-            with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
-                ep = run_episode(wrapped, make_expert(task, robot=robot), seed, max_steps=max_steps)
-            kept.append(bool(ep["success"]))  # solved at the last step, not just at some step
-            if ep["success"]:
-                seeds.append(seed)
-                lengths.append(ep["steps"])
-                bar.update(1)
-        wrapped.close()  # flushes the last episode
-        bar.close()
-        if len(seeds) < n_demos:
-            raise RuntimeError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} attempts")
-        path = gather_demos(raw, out_path, env_info, seeds=tried, keep=kept, overwrite=overwrite)
-        with h5py.File(path, "a") as f:
-            f["data"].attrs["dp_lab_action_noise"] = float(action_noise)
+        with out.write() as tmp:   # the wrapper's episode folders go beside tmp, and go with it
+            raw = tmp.parent / "raw"
+            # The wrapper reloads the model from its own XML on every reset (that XML is the demo's
+            # model_file), records states and actions on every step, and flushes an episode on the next reset.
+            wrapped = _collection_wrapper(env, str(raw), action_noise)
+            while len(seeds) < n_demos and len(tried) < max_attempts:
+                seed = seed_start + len(tried)
+                tried.append(seed)
+                if action_noise > 0:
+                    wrapped.noise_rng = np.random.default_rng([0xD1A7, seed])
+                with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
+                    ep = run_episode(wrapped, make_expert(task, robot=robot), seed, max_steps=max_steps)
+                kept.append(bool(ep["success"]))  # solved at the last step, not just at some step
+                if ep["success"]:
+                    seeds.append(seed)
+                    lengths.append(ep["steps"])
+                    bar.update(1)
+            wrapped.close()  # flushes the last episode
+            bar.close()
+            if len(seeds) < n_demos:
+                raise CollectionError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} "
+                                      f"attempts; nothing was written to {out.shown}")
+            _gather_into(tmp, raw, env_info, tried, kept, attrs={"dp_lab_action_noise": float(action_noise)})
     finally:
         env.close()
-        shutil.rmtree(raw, ignore_errors=True)
+    path = out.shown
     return {"path": path, "seeds": seeds, "attempts": len(tried), "successes": len(seeds),
             "steps": lengths}
 
@@ -289,18 +322,31 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
 # 2. convert
 # ------------------------------------------------------------------------------------------------
 
-def convert(dataset: str | os.PathLike, val_ratio: float = 0.1, seed: int = 0) -> Path:
+def convert(dataset: str | os.PathLike, val_ratio: float = 0.1, seed: int = 0,
+            out: str | os.PathLike | None = None, overwrite: bool = False) -> Path:
     """robomimic's ``convert_robosuite``: add env_args, num_samples, total and mask/{train,valid}.
 
-    Works on a copy that replaces the original only when complete.
+    In place (``out=None``) only for a demo file dp_lab recorded: a file robosuite (or anyone else)
+    wrote is never changed, so convert that one into a copy with ``out``. Either way it works on a
+    copy that replaces the target only when complete. Returns the converted file's path.
     """
+    if not (isinstance(val_ratio, (int, float)) and 0 <= val_ratio < 1):
+        raise ValueError(f"val_ratio must be in [0, 1), got {val_ratio!r}")
     dataset = Path(dataset)
     with _open(dataset) as f:
         keys = check_demos(f)
         if "env_args" not in f["data"].attrs and "env_info" not in f["data"].attrs:
             raise DatasetError(f"{dataset}: data has neither 'env_info' (robosuite) nor 'env_args' "
                                "(robomimic) attributes; can't tell which env recorded it")
-    with atomic_output(dataset, overwrite=True) as tmp:
+    if out is None:
+        if safety.mark_of(dataset) != "demo":
+            raise safety.OutputError(f"{dataset} was not recorded by dp_lab, so convert does not change it in "
+                                     "place: pass --out (out=) to write a converted copy")
+        target = safety.Output(dataset, "demo", overwrite=True)
+    else:
+        target = safety.Output(out, "demo", overwrite=overwrite, reads=[dataset])
+    safety.ready(target)
+    with target.write() as tmp:
         shutil.copyfile(dataset, tmp)
         with h5py.File(tmp, "a") as f:
             data = f["data"]
@@ -322,7 +368,7 @@ def convert(dataset: str | os.PathLike, val_ratio: float = 0.1, seed: int = 0) -
                 del f["mask"]
             f.create_dataset("mask/train", data=np.array([k for i, k in enumerate(keys) if i not in val], dtype="S"))
             f.create_dataset("mask/valid", data=np.array([k for i, k in enumerate(keys) if i in val], dtype="S"))
-    return dataset
+    return target.shown
 
 
 # ------------------------------------------------------------------------------------------------
@@ -347,7 +393,11 @@ def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, wid
                     camera_heights=height, camera_widths=width, fast_render=fast_render, **kwargs)
 
 
-def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool) -> None:
+def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool,
+                 ignore_ctrl_c: bool = False) -> None:
+    if ignore_ctrl_c:   # a worker process: the parent handles Ctrl-C and shuts the pool down
+        import signal
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER["env"] = _env_from_args(env_args, camera_names, height, width, fast_render)
 
 
@@ -399,7 +449,7 @@ def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int, fast
         return
     ctx = multiprocessing.get_context("spawn")  # fresh processes: no GL context crosses a fork
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                                                initargs=(env_args, cams, h, w, fast_render)) as pool:
+                                                initargs=(env_args, cams, h, w, fast_render, True)) as pool:
         pending = []
         try:
             for job in jobs:
@@ -430,12 +480,17 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
 
     if done_mode not in (0, 1, 2):
         raise ValueError(f"done_mode must be 0, 1 or 2, got {done_mode}")
+    for name, v in (("camera_height", camera_height), ("camera_width", camera_width)):
+        check_count(name, v, 8, 2048)
+    if workers is not None:
+        check_count("workers", workers, 1, 256)
+    if n_demos is not None:
+        check_count("n_demos", n_demos, 1, MAX_DEMOS)
     dataset = Path(dataset)
     out = Path(output_name)
     if out.parent == Path("."):
         out = dataset.parent / out
-    if out.resolve() == dataset.resolve():
-        raise ValueError(f"--output-name {output_name} would overwrite the input dataset")
+    target = safety.Output(out, "observations", overwrite=overwrite, reads=[dataset])
     camera_names = tuple(camera_names)
     with _open(dataset) as src:
         keys = check_demos(src)[:n_demos]
@@ -454,7 +509,8 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
                 g = src["data"][k]
                 yield (k, g.attrs["model_file"], g["states"][()], g["actions"][()], done_mode)
 
-        with atomic_output(out, overwrite=overwrite) as tmp, h5py.File(tmp, "w") as dst:
+        safety.ready(target)
+        with target.write() as tmp, h5py.File(tmp, "w") as dst:
             data = dst.create_group("data")
             total = 0
             bar = tqdm(total=n_steps, unit="step",
@@ -505,25 +561,54 @@ def _check_cameras(env_args: dict, camera_names: Sequence[str], model_xml: str, 
 # 4. to-zarr
 # ------------------------------------------------------------------------------------------------
 
+MAX_ABS_VALUE = 1e6   # an action or low-dim observation beyond this is a broken file, not a robot
+
+
+def check_values(where: str, key: str, arr: np.ndarray) -> None:
+    """Raise DatasetError if float array ``arr`` has a NaN, an inf or a value beyond MAX_ABS_VALUE."""
+    if arr.dtype.kind != "f" or arr.size == 0:
+        return
+    bad = ~np.isfinite(arr) | (np.abs(arr) > MAX_ABS_VALUE)
+    if bad.any():
+        t = int(np.argwhere(bad)[0][0])
+        raise DatasetError(f"{where}: {key} has {arr[np.unravel_index(np.argmax(bad), arr.shape)]} at step {t} "
+                           f"(non-finite, or beyond +-{MAX_ABS_VALUE:g}); fix or drop that demo")
+
+
+def source_stamp(path: Path) -> dict:
+    """What identifies the hdf5 a zarr was made from: a rewritten file gets a new stamp."""
+    st = path.stat()
+    return {"file": path.name, "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
 def hdf5_to_zarr(dataset: str | os.PathLike, out: str | os.PathLike, obs_keys: Sequence[str] | None = None,
                  zarr_format: int = 2, overwrite: bool = False):
     """Copy a robomimic-style image hdf5 into a zarr replay buffer, one episode at a time.
 
     Keys become ``data/action`` and ``data/<obs key>``; the episodes keep the file's numeric demo
-    order. The root attrs keep ``env_args``, the source file, the demo names and the validation
-    episodes (``val_episodes``, indices into the buffer, from ``mask/valid``).
+    order. The root attrs keep ``env_args``, the source file (and its ``source_stamp``), the demo names
+    and the validation episodes (``val_episodes``, indices into the buffer, from ``mask/valid``).
+    Actions and low-dim observations are checked for NaN, inf and absurd values first, naming the demo.
     Returns the opened :class:`~dp_lab.data.replay_buffer.ReplayBuffer`.
     """
     from .replay_buffer import ReplayBuffer
 
     dataset = Path(dataset)
+    target = safety.as_output(out, "replay_buffer", overwrite=overwrite, reads=[dataset])
     with _open(dataset) as f:
         names = check_demos(f, need_obs=obs_keys or ())
         if "obs" not in f["data"][names[0]]:
             raise DatasetError(f"{dataset}: data/{names[0]} has no obs group; run states-to-obs on it first")
         env_args = f["data"].attrs.get("env_args", "{}")
         valid = {n.decode() for n in f["mask/valid"][()]} if "mask/valid" in f else set()
-    attrs = {"env_args": str(env_args), "source": str(dataset.resolve()), "demos": names,
-             "val_episodes": [i for i, n in enumerate(names) if n in valid]}
+        for name in names:   # low-dim only: cheap, and images are uint8
+            g = f["data"][name]
+            check_values(f"{dataset}: data/{name}", "actions", g["actions"][()])
+            for k in (obs_keys if obs_keys is not None else g["obs"].keys()):
+                if g["obs"][k].ndim < 4:
+                    check_values(f"{dataset}: data/{name}", f"obs/{k}", g["obs"][k][()])
+    attrs = {"env_args": str(env_args), "source": str(dataset.resolve()), "source_stamp": source_stamp(dataset),
+             "demos": names, "val_episodes": [i for i, n in enumerate(names) if n in valid]}
+    safety.ready(target)
     episodes = (ep for _, ep in iter_demos(dataset, obs_keys))
-    return ReplayBuffer.write(out, episodes, zarr_format=zarr_format, attrs=attrs, overwrite=overwrite)
+    return ReplayBuffer.write(target, episodes, zarr_format=zarr_format, attrs=attrs)
