@@ -364,16 +364,20 @@ def _interrupted(signum, frame):
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; an expected failure is one line on stderr and exit code 2."""
-    from . import safety
-    from .data.robosuite_io import CollectionError
-
-    args = build_parser().parse_args(argv)
-    debug = args.debug or os.environ.get("DP_LAB_DEBUG", "") not in ("", "0")
-    safety.DRY_RUN = args.dry_run
-    before = len(safety.committed())
     previous = signal.signal(signal.SIGTERM, _interrupted) if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL \
         else None
+    debug = os.environ.get("DP_LAB_DEBUG", "") not in ("", "0")
     try:
+        from . import safety
+        from .data.robosuite_io import CollectionError
+    except KeyboardInterrupt:
+        print("interrupted: nothing written", file=sys.stderr)
+        return 2
+    before = len(safety.committed())
+    try:
+        args = build_parser().parse_args(argv)
+        debug = debug or args.debug
+        safety.DRY_RUN = args.dry_run
         return args.func(args)
     except safety.DryRun as plan:
         print(plan)

@@ -18,6 +18,7 @@ the last good one, and an export never replaces a file that is not an export dp_
 from __future__ import annotations
 
 import dataclasses
+import io
 import os
 from pathlib import Path
 
@@ -41,8 +42,10 @@ def save_checkpoint(path: "str | os.PathLike | safety.Output", payload: dict, ki
     """Write ``payload`` as a checkpoint of ``kind``; over an existing file only if it is one of that kind."""
     out = safety.as_output(path, kind, overwrite=overwrite)
     payload = {"format": FORMAT, **payload, safety.MARK: kind}
+    data = io.BytesIO()   # serialised in memory, then written: a full disk is then a plain OSError (ENOSPC)
+    torch.save(payload, data)
     with out.write() as tmp:
-        torch.save(payload, tmp)
+        tmp.write_bytes(data.getbuffer())
     return out.shown
 
 

@@ -169,7 +169,7 @@ def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
             continue
         for f, v in fields_.items():
             was = old.get(part, {}).get(f) if isinstance(old.get(part), dict) else None
-            if was != v and not (extend and (part, f) == ("train", "num_steps")):
+            if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
                 diff.append(f"{part}.{f} was {was!r}, now {v!r}")
     if diff:
         raise ValueError(f"{path} was trained with another config: {'; '.join(diff)}. Resume with the same "
@@ -467,46 +467,48 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     t0 = _time.perf_counter() - elapsed
     micro = step * tc.grad_accum
     end = tc.num_steps if stop_at is None else min(stop_at, tc.num_steps)
-    while step < end:
-        epoch, skip = divmod(micro, per_epoch)
-        batches = _index_batches(len(train_ds), tc.batch_size, tc.seed, epoch, rank, world, skip)
-        for batch in _loader(train_ds, batches, cfg.data.num_workers):
-            batch = _to(batch, device)
-            _check_finite(batch, step + 1)
-            loss = model(batch, generator=gen)
-            if not torch.isfinite(loss):
-                raise FloatingPointError(f"step {step + 1}: the loss is {loss.item()}; lower TrainConfig.lr?")
-            (loss / tc.grad_accum).backward()
-            micro += 1
-            recent.append(loss.item())
-            if micro % tc.grad_accum:
-                continue
-            opt.step()
-            opt.zero_grad(set_to_none=True)
-            sched.step()
-            ema.update(policy)
-            step += 1
-            bar.update(1)
-            log_now = step % tc.val_every == 0 or step % tc.sample_every == 0 or step == tc.num_steps
-            if log_now and rank == 0:
-                elapsed = _time.perf_counter() - t0
-                row = {"step": step, "epoch": micro / per_epoch, "loss": sum(recent) / len(recent),
-                       "lr": sched.get_last_lr()[0], "seconds": round(elapsed, 2), "world_size": world}
-                recent = []
-                if step % tc.val_every == 0 or step == tc.num_steps:
-                    row["val_loss"] = validate()
-                if step % tc.sample_every == 0 or step == tc.num_steps:
-                    row["train_action_mse_error"] = sampled_mse()
-                last = row
-                with open(metrics_path, "a") as f:
-                    f.write(_json.dumps(row) + "\n")
-                bar.set_postfix(loss=f"{row['loss']:.4f}", val=row.get("val_loss"))
-            if step % tc.checkpoint_every == 0 or step == end:
-                elapsed = _time.perf_counter() - t0
-                save(last)
-            if step >= end:
-                break
-    bar.close()
+    try:   # the bar closes (and ends its line) however the loop ends
+        while step < end:
+            epoch, skip = divmod(micro, per_epoch)
+            batches = _index_batches(len(train_ds), tc.batch_size, tc.seed, epoch, rank, world, skip)
+            for batch in _loader(train_ds, batches, cfg.data.num_workers):
+                batch = _to(batch, device)
+                _check_finite(batch, step + 1)
+                loss = model(batch, generator=gen)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"step {step + 1}: the loss is {loss.item()}; lower TrainConfig.lr?")
+                (loss / tc.grad_accum).backward()
+                micro += 1
+                recent.append(loss.item())
+                if micro % tc.grad_accum:
+                    continue
+                opt.step()
+                opt.zero_grad(set_to_none=True)
+                sched.step()
+                ema.update(policy)
+                step += 1
+                bar.update(1)
+                log_now = step % tc.val_every == 0 or step % tc.sample_every == 0 or step == tc.num_steps
+                if log_now and rank == 0:
+                    elapsed = _time.perf_counter() - t0
+                    row = {"step": step, "epoch": micro / per_epoch, "loss": sum(recent) / len(recent),
+                           "lr": sched.get_last_lr()[0], "seconds": round(elapsed, 2), "world_size": world}
+                    recent = []
+                    if step % tc.val_every == 0 or step == tc.num_steps:
+                        row["val_loss"] = validate()
+                    if step % tc.sample_every == 0 or step == tc.num_steps:
+                        row["train_action_mse_error"] = sampled_mse()
+                    last = row
+                    with open(metrics_path, "a") as f:
+                        f.write(_json.dumps(row) + "\n")
+                    bar.set_postfix(loss=f"{row['loss']:.4f}", val=row.get("val_loss"))
+                if step % tc.checkpoint_every == 0 or step == end:
+                    elapsed = _time.perf_counter() - t0
+                    save(last)
+                if step >= end:
+                    break
+    finally:
+        bar.close()
     elapsed = _time.perf_counter() - t0
     if world > 1:
         import torch.distributed as dist

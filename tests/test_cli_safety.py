@@ -252,3 +252,53 @@ def test_non_finite_and_absurd_values_are_caught_naming_the_demo_and_key(tree, t
     ReplayBuffer.write(tmp_path / "inf.zarr", eps, attrs={"demos": src.attrs["demos"]})
     rc, err = run(capsys, "train", "--dataset", tmp_path / "inf.zarr", "--out", tmp_path / "r", "--steps", "2", *TINY)
     assert rc == 2 and "episode 2 (demo_3): object has inf at step 4" in err, err
+
+
+def metrics_steps(run_dir: Path) -> list[int]:
+    import json
+    return [json.loads(line)["step"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_training_runs_are_never_mixed_or_lost(tree, capsys, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(tree / "inputs" / "run", run_dir)   # a finished 3-step run
+    ck = run_dir / "checkpoint.pt"
+    base = ["train", "--dataset", tree / "inputs" / "lift.zarr", "--out", run_dir, *TINY]
+    before = snapshot(run_dir)
+
+    rc, err = run(capsys, *base, "--steps", "3", "--no-resume")
+    assert rc == 2 and "already holds a run (step 3 of 3)" in err and "--overwrite" in err and "drop --no-resume" in err
+    rc, err = run(capsys, *base, "--steps", "3", "--set", "train.lr=0.002")   # --set twice: the last one counts
+    assert rc == 2 and "train.lr was 0.001, now 0.002" in err, err
+    rc, err = run(capsys, *base, "--steps", "6")
+    assert rc == 2 and "pass --resume" in err
+    rc, err = run(capsys, "train", "--dataset", tree / "inputs" / "lift.zarr", "--out", tmp_path / "none", "--resume")
+    assert rc == 2 and "holds no checkpoint to resume" in err and not (tmp_path / "none").exists()
+    assert snapshot(run_dir) == before
+
+    rc, err = run(capsys, *base, "--steps", "6", "--resume")   # extending a finished run, on purpose
+    assert rc == 0, err
+    assert torch.load(ck, weights_only=True)["step"] == 6 and metrics_steps(run_dir) == [3, 6]
+
+    with open(run_dir / "metrics.jsonl", "a") as f:   # a killed run's rows past its checkpoint, and a torn line
+        f.write('{"step": 9, "loss": 1.0}\n{"step": 12, "lo')
+    rc, err = run(capsys, *base, "--steps", "9", "--resume")
+    assert rc == 0, err
+    assert metrics_steps(run_dir) == [3, 6, 9]
+
+    rc, err = run(capsys, *base, "--steps", "3", "--no-resume", "--overwrite")   # afresh, in its place
+    assert rc == 0, err
+    assert torch.load(ck, weights_only=True)["step"] == 3 and metrics_steps(run_dir) == [3]
+    assert sorted(os.listdir(tmp_path)) == ["run"]
+
+
+def test_a_refused_checkpoint_is_one_line_and_train_never_resumes_an_export(tree, capsys, tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    shutil.copy(tree / "inputs" / "export.pt", run_dir / "checkpoint.pt")
+    rc, err = run(capsys, "train", "--dataset", tree / "inputs" / "lift.zarr", "--out", run_dir, *TINY)
+    assert rc == 2 and "an exported copy" in err and len(err.strip().splitlines()) == 1
+    (run_dir / "checkpoint.pt").write_bytes(b"garbage")
+    rc, err = run(capsys, "train", "--dataset", tree / "inputs" / "lift.zarr", "--out", run_dir, *TINY)
+    assert rc == 2 and "not a dp_lab training checkpoint" in err
+    assert sorted(os.listdir(run_dir)) == ["checkpoint.pt"] and (run_dir / "checkpoint.pt").read_bytes() == b"garbage"

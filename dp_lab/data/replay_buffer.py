@@ -50,12 +50,20 @@ import json
 import os
 import signal
 import threading
+import warnings
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-import numcodecs
 import numpy as np
-import zarr
+
+# numcodecs 0.16 warns about its own crc32c import on every start (and adds a filter that shows it),
+# which would be the first line of every command's output: keep that one, pass on any other
+with warnings.catch_warnings(record=True) as _caught:
+    import numcodecs
+    import zarr
+for _w in _caught:
+    if "crc32c usage is deprecated" not in str(_w.message):
+        warnings.warn_explicit(_w.message, _w.category, _w.filename, _w.lineno)
 
 from .. import safety
 
