@@ -286,18 +286,25 @@ class Output:
                 _rename(tmp, self.path, _NOREPLACE)
             elif tmp.is_dir():
                 try:
-                    _rename(tmp, self.path, _EXCHANGE)   # atomic swap; the old folder is now at tmp
-                except OSError:   # no renameat2 here: two renames, undone on an error or by clean_stale
-                    aside = tmp.parent / (self.path.name + ".old")
-                    os.rename(self.path, aside)
-                    try:
-                        os.rename(tmp, self.path)
-                    except BaseException:
-                        os.rename(aside, self.path)
-                        raise
+                    with lock_dir(self.path, wait=False, what="used"):   # e.g. a run still training in it
+                        self._swap_dirs(tmp)
+                except OutputError as exc:
+                    raise OutputError(f"{exc}; this run's result is kept at {self._keep(tmp)}") from None
             else:
                 os.replace(tmp, self.path)
         _committed.append(self.path)
+
+    def _swap_dirs(self, tmp: Path) -> None:
+        try:
+            _rename(tmp, self.path, _EXCHANGE)   # atomic swap; the old folder is now at tmp
+        except OSError:   # no renameat2 here: two renames, undone on an error or by clean_stale
+            aside = tmp.parent / (self.path.name + ".old")
+            os.rename(self.path, aside)
+            try:
+                os.rename(tmp, self.path)
+            except BaseException:
+                os.rename(aside, self.path)
+                raise
 
     def _keep(self, tmp: Path) -> Path:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -387,6 +394,7 @@ def replace_text(path: Path, text: str) -> None:
     """Write a small text file of dp_lab's own atomically (a temp beside it, then a rename)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.dp_lab-tmp-{os.getpid()}-{_START}-", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)   # as open() would have made it, not mkstemp's 0600
         with os.fdopen(fd, "w") as f:
             f.write(text)
         os.replace(tmp, path)
@@ -424,6 +432,8 @@ def _start_time(pid: int) -> int:
 
 
 _START = _start_time(os.getpid())
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
 
 
 def _alive(pid: int, start: int) -> bool:

@@ -63,142 +63,10 @@ import os as _os
 import time as _time
 from pathlib import Path as _Path
 
+from .data.dataset import open_replay_buffer  # noqa: E402 - the dataset a run trains on, cached if an hdf5
+from .runs import RUN_FILES, prepare_run, truncate_metrics  # noqa: E402 - what train may do with --out
+
 __all__ += ["open_replay_buffer", "images_in_memory", "train", "prepare_run"]
-
-RUN_FILES = ("checkpoint.pt", "metrics.jsonl")   # all that train writes into its --out folder
-
-
-def _cache_plan(path: _Path):
-    """(zarr path, Output to write it or None if it is up to date) for a dataset given as an hdf5.
-
-    The cache sits beside the hdf5 as ``<name>.zarr``. It is made again when the hdf5 changed (its
-    ``source_stamp`` differs), and never replaces a folder that is not a replay buffer dp_lab wrote.
-    """
-    from . import safety
-    from .data.replay_buffer import ReplayBuffer
-    from .data.robosuite_io import source_stamp
-
-    cache = path.with_suffix(".zarr")
-    if not path.is_file():
-        raise FileNotFoundError(f"dataset {path}: no such file")
-    if safety.mark_of(cache) == "replay_buffer":
-        try:
-            attrs = ReplayBuffer.open(cache).attrs
-        except (ValueError, FileNotFoundError):
-            attrs = {}
-        legacy = cache / "dp_lab_source.json"   # dp_lab <= 0.1 kept the stamp in a file
-        stamp = attrs.get("source_stamp") or (_json.loads(legacy.read_text()) if legacy.is_file() else None)
-        if stamp == source_stamp(path):
-            return cache, None
-    try:
-        return cache, safety.Output(cache, "replay_buffer", overwrite=True, reads=[path])
-    except safety.OutputError as exc:
-        raise safety.OutputError(f"can't cache {path} as {cache}: {exc}; or train on a .zarr made with "
-                                 "`python -m dp_lab to-zarr`") from None
-
-
-def open_replay_buffer(dataset: str | _os.PathLike, progress: bool = True):
-    """A zarr replay buffer from a path to one, or to a robomimic-style image hdf5 (cached as .zarr beside it)."""
-    from .data.replay_buffer import ReplayBuffer
-    from .data.robosuite_io import hdf5_to_zarr
-
-    path = _Path(dataset)
-    if path.suffix in (".hdf5", ".h5"):
-        cache, out = _cache_plan(path)
-        if out is not None:
-            if progress:
-                print(f"caching {path} as {cache} ({'the hdf5 changed' if out.seen else 'first use'})")
-            hdf5_to_zarr(path, out)
-        path = cache
-    return ReplayBuffer.open(path)
-
-
-def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False):
-    """Decide, before any work, what ``train`` does with ``out_dir``; refuse in one line what it must not do.
-
-    Returns ``(checkpoint or None, Output or None)``: the checkpoint to resume from, and, when a run is
-    started afresh over an existing one (``resume="never"`` with ``overwrite``), the Output the new run is
-    trained into and then swapped in for the old one (a kill before the end leaves the old run whole).
-    ``resume``: ``"auto"`` (True) resumes a checkpoint if there is one; ``"never"`` (False) refuses one
-    unless ``overwrite``; ``"must"`` needs one and may extend it to a new ``train.num_steps``.
-    """
-    from . import safety
-    from .checkpoint import CheckpointError, load_checkpoint
-
-    mode = {True: "auto", False: "never"}.get(resume, resume)
-    if mode not in ("auto", "never", "must"):
-        raise ValueError(f"resume must be True, False, 'auto', 'never' or 'must', got {resume!r}")
-    out = _Path(out_dir)
-    if out.is_symlink():
-        raise safety.OutputError(f"{out} is a symbolic link; give the real folder as --out")
-    safety.check_reads(out, reads)
-    if out.exists() and not out.is_dir():
-        raise safety.OutputError(f"{out} is a file; --out names a folder for checkpoint.pt and metrics.jsonl")
-    ckpt_path = out / "checkpoint.pt"
-    if ckpt_path.exists() or ckpt_path.is_symlink():
-        kind = safety.mark_of(ckpt_path)
-        if kind != "checkpoint":
-            what = "an exported copy (EMA weights only), which can't resume" if kind == "export" else \
-                "not a dp_lab training checkpoint"
-            raise CheckpointError(f"{ckpt_path} is {what}, so it was left alone; train into a new --out")
-        ckpt = load_checkpoint(ckpt_path)
-        if mode == "never":
-            if not overwrite:
-                raise safety.OutputError(
-                    f"{out} already holds a run (step {ckpt['step']} of {ckpt['config']['train']['num_steps']}): "
-                    "drop --no-resume to resume it, pass --overwrite to start afresh in its place, or choose a "
-                    "new --out")
-            return None, safety.Output(out, "train_run", overwrite=True, reads=reads)
-        _check_resumable(ckpt, ckpt_path, cfg, extend=mode == "must")
-        return ckpt, None
-    if mode == "must":
-        raise safety.OutputError(f"--resume: {out} holds no checkpoint to resume; drop --resume to start a run")
-    if out.is_dir() and any(out.iterdir()) and safety.mark_of(out) != "train_run":
-        first = sorted(out.iterdir())[0].name
-        raise safety.OutputError(f"{out} is a folder dp_lab did not make (it holds {first!r}); train writes only "
-                                 "into a new, empty or dp_lab run folder: choose a new --out")
-    return None, None
-
-
-def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
-    """Refuse to resume a checkpoint of another config, naming every field that differs."""
-    old, new = ckpt["config"], cfg.to_dict()
-    diff = []
-    for part, fields_ in new.items():
-        if not isinstance(fields_, dict):
-            continue
-        for f, v in fields_.items():
-            was = old.get(part, {}).get(f) if isinstance(old.get(part), dict) else None
-            if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
-                diff.append(f"{part}.{f} was {was!r}, now {v!r}")
-    if diff:
-        raise ValueError(f"{path} was trained with another config: {'; '.join(diff)}. Resume with the same "
-                         "config, or train into a new --out")
-    if old["train"]["num_steps"] != new["train"]["num_steps"]:
-        if not extend:
-            raise ValueError(f"{path} was trained for train.num_steps={old['train']['num_steps']}, now "
-                             f"{new['train']['num_steps']}: pass --resume (resume='must') to extend the run")
-        if new["train"]["num_steps"] < int(ckpt["step"]):
-            raise ValueError(f"{path} is at step {ckpt['step']} already; train.num_steps="
-                             f"{new['train']['num_steps']} would end before it")
-
-
-def _truncate_metrics(path: _Path, step: int) -> None:
-    """Keep only the rows of ``path`` up to ``step`` (a killed run's later rows, and a torn last line, go)."""
-    from . import safety
-
-    if not path.exists():
-        return
-    lines = path.read_text().splitlines()
-    keep = []
-    for line in lines:
-        try:
-            if _json.loads(line)["step"] <= step:
-                keep.append(line)
-        except (ValueError, KeyError, TypeError):
-            pass
-    if keep != lines:
-        safety.replace_text(path, "".join(x + "\n" for x in keep))
 
 
 def split_ids(buf, cfg) -> tuple[list[int], list[int]]:
@@ -312,14 +180,15 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     from contextlib import ExitStack
 
     from . import safety
+    from .data.dataset import cache_plan
 
     rank, world = _dist()
     if cfg.train.batch_size % world:
         raise ValueError(f"TrainConfig.batch_size={cfg.train.batch_size} must be divisible by the {world} processes")
     dataset = _Path(dataset)
-    cache = _cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
+    cache = cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
     reads = [dataset, cache[0]]
-    ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite)
+    ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite, rank=rank)
     if rank == 0:
         safety.ready(fresh or safety.Output(_Path(out_dir) / RUN_FILES[0], "checkpoint", overwrite=True), cache[1])
     with ExitStack() as stack:
@@ -331,7 +200,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
             stack.enter_context(safety.lock_dir(run_dir, wait=False, what="trained"))
             if safety.mark_of(run_dir) != "train_run":
                 safety.stamp_dir(run_dir, "train_run", entries=list(RUN_FILES))
-            _truncate_metrics(run_dir / "metrics.jsonl", int(ckpt["step"]) if ckpt else 0)
+            truncate_metrics(run_dir / "metrics.jsonl", int(ckpt["step"]) if ckpt else 0)
         try:
             summary = _train(cfg, dataset, run_dir, ckpt, progress, stop_at, log, rank, world)
         except KeyboardInterrupt:

@@ -158,9 +158,13 @@ def test_a_second_train_on_a_run_in_progress_is_refused(tmp_path, image):
     first = dp_lab(*cmd)
     wait_for(lambda: (tmp_path / "run" / "metrics.jsonl").exists())
     rc, err = finish(dp_lab(*cmd))
-    first.send_signal(signal.SIGINT)
-    finish(first)
     assert rc == 2 and "being trained by another dp_lab process" in one_line(err, "error:")
+    wait_for(lambda: (tmp_path / "run" / "checkpoint.pt").exists())
+    rc, err = finish(dp_lab(*cmd, "--no-resume", "--overwrite"))   # nor replaced under it
+    assert rc == 2 and "being trained by another dp_lab process" in one_line(err, "error:")
+    first.send_signal(signal.SIGINT)
+    assert finish(first)[0] == 2
+    assert sorted(os.listdir(tmp_path)) == ["b.zarr", "image.hdf5", "run"]
 
 
 def _unshare(script: str) -> subprocess.CompletedProcess:

@@ -1,0 +1,110 @@
+"""A training run's folder: what ``train`` may do with ``--out``, decided before any work.
+
+A run folder holds ``checkpoint.pt`` and ``metrics.jsonl`` and a ``.dp_lab.json`` stamp, nothing else of
+dp_lab's. By default ``train`` resumes the checkpoint there, if its config is the one asked for
+(otherwise it refuses, naming each field that differs). ``--resume`` requires a checkpoint and may
+extend it to more steps; ``--no-resume`` refuses a folder that holds one, unless ``--overwrite``, when
+the new run trains aside and replaces the old one only when it ends. A resumed run first drops the
+rows a killed run logged past its checkpoint, so ``metrics.jsonl`` holds each step once.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from . import safety
+
+__all__ = ["RUN_FILES", "prepare_run", "truncate_metrics"]
+
+RUN_FILES = ("checkpoint.pt", "metrics.jsonl")   # all that train writes into its --out folder
+
+
+def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, rank: int = 0):
+    """Decide, before any work, what ``train`` does with ``out_dir``; refuse in one line what it must not do.
+
+    Returns ``(checkpoint or None, Output or None)``: the checkpoint to resume from, and, when a run is
+    started afresh over an existing one (``resume="never"`` with ``overwrite``), the Output the new run is
+    trained into and then swapped in for the old one (a kill before the end leaves the old run whole).
+    ``resume``: ``"auto"`` (True) resumes a checkpoint if there is one; ``"never"`` (False) refuses one
+    unless ``overwrite``; ``"must"`` needs one and may extend it to a new ``train.num_steps``.
+    Rank 0 (the process that writes) also refuses a folder another process is training in.
+    """
+    from .checkpoint import CheckpointError, load_checkpoint
+
+    mode = {True: "auto", False: "never"}.get(resume, resume)
+    if mode not in ("auto", "never", "must"):
+        raise ValueError(f"resume must be True, False, 'auto', 'never' or 'must', got {resume!r}")
+    out = Path(out_dir)
+    if out.is_symlink():
+        raise safety.OutputError(f"{out} is a symbolic link; give the real folder as --out")
+    safety.check_reads(out, reads)
+    if out.exists() and not out.is_dir():
+        raise safety.OutputError(f"{out} is a file; --out names a folder for checkpoint.pt and metrics.jsonl")
+    ckpt_path = out / "checkpoint.pt"
+    if ckpt_path.exists() or ckpt_path.is_symlink():
+        kind = safety.mark_of(ckpt_path)
+        if kind != "checkpoint":
+            what = "an exported copy (EMA weights only), which can't resume" if kind == "export" else \
+                "not a dp_lab training checkpoint"
+            raise CheckpointError(f"{ckpt_path} is {what}, so it was left alone; train into a new --out")
+        if rank == 0:   # a run still training there: refused now, not at the end
+            with safety.lock_dir(out, wait=False, what="trained"):
+                pass
+        ckpt = load_checkpoint(ckpt_path)
+        if mode == "never":
+            if not overwrite:
+                raise safety.OutputError(
+                    f"{out} already holds a run (step {ckpt['step']} of {ckpt['config']['train']['num_steps']}): "
+                    "drop --no-resume to resume it, pass --overwrite to start afresh in its place, or choose a "
+                    "new --out")
+            return None, safety.Output(out, "train_run", overwrite=True, reads=reads)
+        _check_resumable(ckpt, ckpt_path, cfg, extend=mode == "must")
+        return ckpt, None
+    if mode == "must":
+        raise safety.OutputError(f"--resume: {out} holds no checkpoint to resume; drop --resume to start a run")
+    if out.is_dir() and any(out.iterdir()) and safety.mark_of(out) != "train_run":
+        first = sorted(out.iterdir())[0].name
+        raise safety.OutputError(f"{out} is a folder dp_lab did not make (it holds {first!r}); train writes only "
+                                 "into a new, empty or dp_lab run folder: choose a new --out")
+    return None, None
+
+
+def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
+    """Refuse to resume a checkpoint of another config, naming every field that differs."""
+    old, new = ckpt["config"], cfg.to_dict()
+    diff = []
+    for part, fields_ in new.items():
+        if not isinstance(fields_, dict):
+            continue
+        for f, v in fields_.items():
+            was = old.get(part, {}).get(f) if isinstance(old.get(part), dict) else None
+            if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
+                diff.append(f"{part}.{f} was {was!r}, now {v!r}")
+    if diff:
+        raise ValueError(f"{path} was trained with another config: {'; '.join(diff)}. Resume with the same "
+                         "config, or train into a new --out")
+    if old["train"]["num_steps"] != new["train"]["num_steps"]:
+        if not extend:
+            raise ValueError(f"{path} was trained for train.num_steps={old['train']['num_steps']}, now "
+                             f"{new['train']['num_steps']}: pass --resume (resume='must') to extend the run")
+        if new["train"]["num_steps"] < int(ckpt["step"]):
+            raise ValueError(f"{path} is at step {ckpt['step']} already; train.num_steps="
+                             f"{new['train']['num_steps']} would end before it")
+
+
+def truncate_metrics(path: Path, step: int) -> None:
+    """Keep only the rows of ``path`` up to ``step`` (a killed run's later rows, and a torn last line, go)."""
+
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines()
+    keep = []
+    for line in lines:
+        try:
+            if json.loads(line)["step"] <= step:
+                keep.append(line)
+        except (ValueError, KeyError, TypeError):
+            pass
+    if keep != lines:
+        safety.replace_text(path, "".join(x + "\n" for x in keep))
