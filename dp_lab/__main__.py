@@ -350,16 +350,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _one_line(exc: BaseException) -> str:
+def _one_line(exc: BaseException, kept: list) -> str:
     if isinstance(exc, OSError) and exc.strerror:   # a read-only or full disk, a missing file ...
         where = f"{exc.filename}: " if exc.filename else ""
-        return f"{where}{exc.strerror}; nothing was written (temporary files were removed)"
+        done = f"kept what was finished before: {', '.join(map(str, kept))}" if kept else "nothing was written"
+        return f"{where}{exc.strerror}; {done} (temporary files were removed)"
     text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
     return " ".join(text.split()) or type(exc).__name__
 
 
-def _interrupted(signum, frame):
-    raise KeyboardInterrupt("terminated")
+def _interrupted(signum, frame):   # SIGTERM: the same clean-up and message as Ctrl-C
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -392,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, KeyError, OSError, FloatingPointError, CollectionError) as exc:   # expected: one line
         if debug:
             raise
-        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        print(f"error: {_one_line(exc, safety.committed()[before:])}", file=sys.stderr)
         return 2
     finally:
         safety.DRY_RUN = False

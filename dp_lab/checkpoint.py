@@ -64,10 +64,17 @@ def checkpoint_kind(path: str | os.PathLike) -> str | None:
 def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
     """Load and check a checkpoint; raises CheckpointError with the reason (one line)."""
     import pickle
+    import zipfile
 
     path = Path(path)
+    if path.is_dir():
+        hint = f" (did you mean {path / 'checkpoint.pt'}?)" if (path / "checkpoint.pt").is_file() else ""
+        raise CheckpointError(f"{path} is a folder, not a checkpoint file{hint}")
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
+    if not zipfile.is_zipfile(path):   # every torch.save since torch 1.6 is a zip archive
+        raise CheckpointError(f"{path} is not a dp_lab checkpoint: not a torch checkpoint file (truncated, "
+                              "corrupt, or some other kind of file)")
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError:   # holds objects beyond plain data: never unpickled, whatever torch advises
@@ -80,8 +87,15 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
         got = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise CheckpointError(f"{path}: not a dp_lab checkpoint (format {got!r}, expected {FORMAT!r})")
     for key in ("config", "shapes", "model", "ema"):
-        if key not in ckpt:
-            raise CheckpointError(f"{path}: checkpoint has no {key!r}")
+        if not isinstance(ckpt.get(key), dict):
+            raise CheckpointError(f"{path}: checkpoint has no {key!r} mapping" if key not in ckpt else
+                                  f"{path}: its {key!r} is a {type(ckpt[key]).__name__}, not a mapping")
+    if not isinstance(ckpt["ema"].get("model"), dict) or not isinstance(ckpt.get("meta", {}), dict):
+        raise CheckpointError(f"{path}: its 'ema' or 'meta' is not what dp_lab writes; it was not used")
+    try:
+        Config.from_dict(ckpt["config"])
+    except (ValueError, TypeError) as exc:
+        raise CheckpointError(f"{path}: its config is not valid: {exc}") from None
     return ckpt
 
 

@@ -51,7 +51,7 @@ def run_toy(out: Path, fast: bool = False, n_demos: int = 2000, n_samples: int =
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    outs = _claim(out, overwrite, {"toy_modes.png": "plot", "toy_summary.json": "quickstart"})
+    outs = _claim(out, overwrite, {"toy_modes.png": "plot", "toy_summary.json": "summary"})
     obs, paths, _ = toy.make_demos(n_demos, seed=0)
     cfg = toy.toy_config(fast)
     result = toy.train_diffusion(obs, paths, cfg, progress=True)
@@ -91,7 +91,7 @@ def run_lift(out: Path, fast: bool = False, n_demos: int = 100, steps: int | Non
     out = Path(out)
     outs = _claim(out, overwrite, {"demo.hdf5": "demo", "image.hdf5": "observations", "lift.zarr": "replay_buffer",
                                    "lowdim": "train_run", "lift.mp4": "video", "eval.json": "eval",
-                                   "quickstart.json": "quickstart"})
+                                   "quickstart.json": "summary"})
     t0 = time.perf_counter()
     times = {}
     print(f"1/5 collect {n_demos} scripted Lift demos (executed actions noised, clean labels)")

@@ -15,12 +15,12 @@ from pathlib import Path
 
 from . import safety
 
-__all__ = ["RUN_FILES", "prepare_run", "truncate_metrics"]
+__all__ = ["RUN_FILES", "prepare_run", "truncate_metrics", "discard_unstarted"]
 
 RUN_FILES = ("checkpoint.pt", "metrics.jsonl")   # all that train writes into its --out folder
 
 
-def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, rank: int = 0):
+def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, rank: int = 0, dataset=None):
     """Decide, before any work, what ``train`` does with ``out_dir``; refuse in one line what it must not do.
 
     Returns ``(checkpoint or None, Output or None)``: the checkpoint to resume from, and, when a run is
@@ -28,7 +28,8 @@ def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, 
     trained into and then swapped in for the old one (a kill before the end leaves the old run whole).
     ``resume``: ``"auto"`` (True) resumes a checkpoint if there is one; ``"never"`` (False) refuses one
     unless ``overwrite``; ``"must"`` needs one and may extend it to a new ``train.num_steps``.
-    Rank 0 (the process that writes) also refuses a folder another process is training in.
+    Rank 0 (the process that writes) also refuses a folder another process is training in. A run is
+    resumed on another ``dataset`` than its own only with ``"must"``.
     """
     from .checkpoint import CheckpointError, load_checkpoint
 
@@ -41,6 +42,10 @@ def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, 
     safety.check_reads(out, reads)
     if out.exists() and not out.is_dir():
         raise safety.OutputError(f"{out} is a file; --out names a folder for checkpoint.pt and metrics.jsonl")
+    for name in (*RUN_FILES, safety.STAMP):
+        if (out / name).is_symlink() or (out / name).is_dir():
+            raise safety.OutputError(f"{out / name} is a {'link' if (out / name).is_symlink() else 'folder'}; "
+                                     "train writes only plain files of its own there: choose a new --out")
     ckpt_path = out / "checkpoint.pt"
     if ckpt_path.exists() or ckpt_path.is_symlink():
         kind = safety.mark_of(ckpt_path)
@@ -60,6 +65,10 @@ def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, 
                     "new --out")
             return None, safety.Output(out, "train_run", overwrite=True, reads=reads)
         _check_resumable(ckpt, ckpt_path, cfg, extend=mode == "must")
+        was = ckpt.get("meta", {}).get("dataset")
+        if dataset is not None and was and mode != "must" and Path(was).resolve() != Path(dataset).resolve():
+            raise safety.OutputError(f"{ckpt_path} was trained on {was}, not {dataset}: pass --resume to go on "
+                                     "training it on this dataset, or train into a new --out")
         return ckpt, None
     if mode == "must":
         raise safety.OutputError(f"--resume: {out} holds no checkpoint to resume; drop --resume to start a run")
@@ -108,3 +117,17 @@ def truncate_metrics(path: Path, step: int) -> None:
             pass
     if keep != lines:
         safety.replace_text(path, "".join(x + "\n" for x in keep))
+
+
+def discard_unstarted(run_dir: Path) -> None:
+    """Remove a run folder this call created, if it ended before its first checkpoint (only dp_lab's
+    own stamp and metrics are in it then); anything else in it keeps it."""
+    if not run_dir.is_dir() or (run_dir / RUN_FILES[0]).exists():
+        return
+    for name in (RUN_FILES[1], safety.STAMP):
+        if (run_dir / name).is_file() and not (run_dir / name).is_symlink():
+            (run_dir / name).unlink()
+    try:
+        run_dir.rmdir()
+    except OSError:
+        pass

@@ -47,8 +47,13 @@ __all__ = ["MARK", "STAMP", "OutputError", "DryRun", "Output", "as_output", "rea
 MARK = "dp_lab_kind"          # the mark's key in every format
 STAMP = ".dp_lab.json"        # a folder's mark: {"dp_lab_kind": kind, "entries": [names dp_lab put there]}
 _TMP = re.compile(r"^\.(?P<name>.+)\.dp_lab-tmp-(?P<pid>\d+)-(?P<start>\d+)-[^/]+$")
+# What each file kind is written as; the other kinds are folders (replay_buffer, training_cache,
+# train_run, quickstart).
+SUFFIXES = {"demo": (".hdf5", ".h5"), "observations": (".hdf5", ".h5"), "checkpoint": (".pt",), "export": (".pt",),
+            "eval": (".json",), "study": (".json",), "summary": (".json",), "plot": (".png",), "video": (".mp4",)}
 _RUN_ENTRIES = {"checkpoint.pt", "metrics.jsonl", STAMP}
 _ZARR_ENTRIES = {".zgroup", ".zattrs", "zarr.json", "data", "meta", "dp_lab_source.json", STAMP}
+_ZARR_NAME = re.compile(r"^(\d+(\.\d+)*|\.zarray|\.zattrs|\.zgroup|zarr\.json|c)$")
 _committed: list[Path] = []   # what this process has put in place, for "interrupted: kept ..." messages
 DRY_RUN = False               # set by the CLI's --dry-run: ready() raises DryRun with the plan
 
@@ -94,26 +99,66 @@ def mark_of(path: str | os.PathLike) -> str | None:
     return None
 
 
-def _dir_mark(p: Path) -> tuple[str | None, set[str] | None]:
-    """(kind, entries dp_lab put there) of a folder; a zarr cache of older dp_lab versions counts too."""
+def _dir_mark(p: Path) -> tuple[str | None, set[str] | None, dict | None]:
+    """(kind, entries dp_lab put there, {subfolder: [files, bytes]} when written) of a folder.
+
+    Folders of dp_lab <= 0.1 count too: a training cache (a zarr holding its source stamp file) and a
+    training run (a dp_lab checkpoint and its metrics, nothing else).
+    """
     stamp = p / STAMP
     if stamp.is_file() and not stamp.is_symlink():
         d = json.loads(stamp.read_text() or "{}")
         if isinstance(d, dict) and isinstance(d.get(MARK), str):
-            return d[MARK], set(d.get("entries", [])) | {STAMP}
-    if (p / "dp_lab_source.json").is_file():   # dp_lab <= 0.1's hdf5->zarr training cache
-        return "replay_buffer", _ZARR_ENTRIES
-    names = set(os.listdir(p))                 # dp_lab <= 0.1's training run: its checkpoint and metrics
+            return d[MARK], set(d.get("entries", [])) | {STAMP}, d.get("tree")
+    old = p / "dp_lab_source.json"
+    if old.is_file() and (p / ".zgroup").is_file() and (p / "meta").is_dir():
+        if set(json.loads(old.read_text())) == {"file", "bytes", "mtime_ns"}:
+            return "training_cache", _ZARR_ENTRIES, None
+    names = set(os.listdir(p))
     if "checkpoint.pt" in names and names <= _RUN_ENTRIES and mark_of(p / "checkpoint.pt") == "checkpoint":
-        return "train_run", _RUN_ENTRIES
-    return None, None
+        return "train_run", _RUN_ENTRIES, None
+    return None, None, None
 
 
-def stamp_dir(d: str | os.PathLike, kind: str, entries: list[str] | None = None) -> None:
-    """Mark folder ``d`` as dp_lab's ``kind``; ``entries`` are the names dp_lab put (or will put) in it."""
+def _tree(d: Path) -> dict:
+    """{subfolder: [files, bytes]} of folder ``d``: what tells a folder dp_lab wrote from one changed since."""
+    out = {}
+    for sub in sorted(e for e in d.iterdir() if e.is_dir() and not e.is_symlink()):
+        sizes = [f.stat().st_size for f in sub.rglob("*") if f.is_file() or f.is_symlink()]
+        out[sub.name] = [len(sizes), sum(sizes)]
+    return out
+
+
+def _foreign(p: Path, kind: str) -> str | None:
+    """Something in dp_lab's folder ``p`` that dp_lab did not put there, or None."""
+    _, entries, tree = _dir_mark(p)
+    extra = sorted(n for n in set(os.listdir(p)) - (entries or set()) if not _TMP.match(n))
+    if extra:
+        return repr(extra[0])
+    if tree is not None:
+        now = _tree(p)
+        changed = [k for k in sorted(set(tree) | set(now)) if now.get(k) != tree.get(k)]
+        return f"{changed[0]}/ changed since dp_lab wrote it (files added, removed or resized)" if changed else None
+    if kind in ("replay_buffer", "training_cache"):   # an older cache, without a tree: zarr's names only
+        for f in sorted(p.rglob("*")):
+            rel = f.relative_to(p).parts
+            if f.is_file() and rel[0] in ("data", "meta"):
+                if not all(_ZARR_NAME.match(x) for x in (rel[1:] if len(rel) == 2 else rel[2:])):
+                    return repr("/".join(rel))
+    return None
+
+
+def stamp_dir(d: str | os.PathLike, kind: str, entries: list[str] | None = None, tree: bool = False) -> None:
+    """Mark folder ``d`` as dp_lab's ``kind``; ``entries`` are the names dp_lab put (or will put) in it.
+
+    ``tree`` also records each subfolder's file count and size (for a folder written once, like a zarr).
+    """
     d = Path(d)
     names = sorted(set(entries if entries is not None else os.listdir(d)) - {STAMP})
-    replace_text(d / STAMP, json.dumps({MARK: kind, "entries": names}))
+    stamp = {MARK: kind, "entries": names}
+    if tree:
+        stamp["tree"] = _tree(d)
+    replace_text(d / STAMP, json.dumps(stamp))
 
 
 def png_metadata(kind: str) -> dict:
@@ -228,6 +273,12 @@ class Output:
             raise OutputError(f"{shown} is a symbolic link; dp_lab never writes through or over a link: give "
                               "the real path")
         check_reads(p, self.reads)
+        suffixes = SUFFIXES.get(self.kind)
+        if suffixes and p.suffix.lower() not in suffixes:
+            raise OutputError(f"{shown}: a {self.kind} file is written as {' or '.join(suffixes)}; give a path "
+                              f"ending in {suffixes[0]}")
+        if suffixes and p.is_dir():
+            raise OutputError(f"{shown} is a folder, but this output ({self.kind}) is a file: give a file path")
         if p.exists() and not (p.is_dir() and not any(p.iterdir())):
             if not self.overwrite:
                 raise OutputError(f"{shown} already exists; pass --overwrite (overwrite=True) to replace it, "
@@ -237,11 +288,10 @@ class Output:
                 what = f"it is dp_lab's {kind}" if kind else "it has no dp_lab mark"
                 raise OutputError(f"{shown} was not made by dp_lab as a {self.kind} ({what}), so it is left "
                                   "alone: move it yourself or choose another path")
-            if p.is_dir():
-                extra = sorted(n for n in set(os.listdir(p)) - (_dir_mark(p)[1] or set()) if not _TMP.match(n))
-                if extra:
-                    raise OutputError(f"{shown} holds {extra[0]!r}, which dp_lab did not put there, so the "
-                                      "folder is left alone: move that out or choose another path")
+            foreign = _foreign(p, kind) if p.is_dir() else None
+            if foreign:
+                raise OutputError(f"{shown} holds {foreign}, which dp_lab did not put there, so the folder is "
+                                  "left alone: move that out or choose another path")
         _writable_from(p)
         return _identity(p)
 
@@ -260,6 +310,10 @@ class Output:
         try:
             yield tmp
             self._commit(tmp)
+        except OSError as exc:   # a full or read-only disk: say which output, not which temporary
+            if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES):
+                raise
+            raise OSError(exc.errno, exc.strerror, str(self.shown)) from None
         finally:
             _rmtree(holder)
 
@@ -268,7 +322,7 @@ class Output:
             raise RuntimeError(f"nothing was written to {tmp}")
         if tmp.is_dir():
             if not (tmp / STAMP).exists():
-                stamp_dir(tmp, self.kind)
+                stamp_dir(tmp, self.kind, tree=True)
         elif tmp.suffix.lower() in (".hdf5", ".h5"):
             import h5py
             with h5py.File(tmp, "a") as f:
@@ -316,13 +370,16 @@ class Output:
         return kept
 
 
-def as_output(target: "Output | str | os.PathLike", kind: str, overwrite: bool = False, reads=()) -> Output:
-    """``target`` if it is an Output already checked by the caller, else a new one for that path."""
+def as_output(target: "Output | str | os.PathLike", kind: str | tuple[str, ...], overwrite: bool = False,
+              reads=()) -> Output:
+    """``target`` if it is an Output already checked by the caller (of ``kind``, or one of the kinds in a
+    tuple), else a new one of ``kind`` (the tuple's first) for that path."""
+    kinds = kind if isinstance(kind, tuple) else (kind,)
     if isinstance(target, Output):
-        if target.kind != kind:
-            raise ValueError(f"{target} is not a {kind} output")
+        if target.kind not in kinds:
+            raise ValueError(f"{target} is not a {' or '.join(kinds)} output")
         return target
-    return Output(target, kind, overwrite=overwrite, reads=reads)
+    return Output(target, kinds[0], overwrite=overwrite, reads=reads)
 
 
 def ready(*outputs: Output | None) -> None:

@@ -180,19 +180,25 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     from contextlib import ExitStack
 
     from . import safety
-    from .data.dataset import cache_plan
+    from .data.dataset import cache_plan, check_dataset
+    from .runs import discard_unstarted
 
     rank, world = _dist()
     if cfg.train.batch_size % world:
         raise ValueError(f"TrainConfig.batch_size={cfg.train.batch_size} must be divisible by the {world} processes")
     dataset = _Path(dataset)
+    check_dataset(dataset, ("action", *cfg.obs.keys), task=cfg.data.task, robot=cfg.data.robot)
     cache = cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
     reads = [dataset, cache[0]]
-    ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite, rank=rank)
+    ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite, rank=rank,
+                              dataset=dataset)
     if rank == 0:
         safety.ready(fresh or safety.Output(_Path(out_dir) / RUN_FILES[0], "checkpoint", overwrite=True), cache[1])
+    created = not _Path(out_dir).exists()
     with ExitStack() as stack:
         run_dir = _Path(out_dir)
+        if rank == 0 and fresh is None and created:   # a failure before the first checkpoint leaves no folder
+            stack.callback(discard_unstarted, run_dir)
         if fresh is not None:   # a new run in place of an old one: trained aside, swapped in at the end
             run_dir = stack.enter_context(fresh.write()) if rank == 0 else run_dir
         if rank == 0:
@@ -229,10 +235,6 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
 
     # -- data -------------------------------------------------------------------------------
     buf = open_replay_buffer(dataset, progress=progress and rank == 0)
-    missing = [k for k in ("action",) + cfg.obs.keys if k not in buf]
-    if missing:
-        raise ValueError(f"dataset {buf.path} has no {missing}; the config wants obs keys {list(cfg.obs.keys)}. "
-                         f"It has {list(buf.keys)}")
     train_ids, val_ids = split_ids(buf, cfg)
     keys = ["action", *cfg.obs.keys]
     # every process on this machine (torchrun ranks, each with its DataLoader workers) holds its own copy
@@ -368,7 +370,8 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
                     if step % tc.sample_every == 0 or step == tc.num_steps:
                         row["train_action_mse_error"] = sampled_mse()
                     last = row
-                    with open(metrics_path, "a") as f:
+                    fd = _os.open(metrics_path, _os.O_WRONLY | _os.O_APPEND | _os.O_CREAT | _os.O_NOFOLLOW, 0o666)
+                    with open(fd, "a") as f:   # never through a link (prepare_run refuses one, too)
                         f.write(_json.dumps(row) + "\n")
                     bar.set_postfix(loss=f"{row['loss']:.4f}", val=row.get("val_loss"))
                 if step % tc.checkpoint_every == 0 or step == end:

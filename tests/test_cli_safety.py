@@ -134,10 +134,29 @@ def test_no_command_changes_a_byte_of_what_it_did_not_make(tree, capsys, tmp_pat
 def test_the_same_commands_pass_their_checks_with_fresh_outputs(tree, capsys, tmp_path):
     fresh = tmp_path / "fresh"
     for name, (kind, reads, argv) in commands(tree / "inputs", fresh).items():
-        rc, err = run(capsys, *argv(tmp_path / f"new_{name}.{'png' if 'plot' in name else 'mp4' if 'video' in name else 'x'}"),
-                      "--dry-run")
+        ending = safety.SUFFIXES.get(kind, ("",))[0]   # a folder kind has none
+        rc, err = run(capsys, *argv(tmp_path / f"new_{name}{ending}"), "--dry-run")
         assert rc == 0, (name, err)
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_an_output_of_the_wrong_kind_of_path_is_refused_before_work(tree, capsys, tmp_path):
+    ex = tree / "inputs" / "export.pt"
+    (tmp_path / "empty").mkdir()
+    for argv, match in (
+            (["export", "--checkpoint", ex, "--out", tmp_path / "model.ckpt"], "written as .pt"),
+            (["export", "--checkpoint", ex, "--out", tmp_path / "empty"], "written as .pt"),
+            (["export", "--checkpoint", ex, "--out", tmp_path / "empty.pt"], None),
+            (["eval", "--checkpoint", ex, "--episodes", "1", "--json", tmp_path / "r.txt"], "written as .json"),
+            (["collect", "--n-demos", "1", "--out", tmp_path / "demo.dat"], "written as .hdf5"),
+            (["eval", "--checkpoint", tmp_path, "--episodes", "1"], "is a folder, not a checkpoint file"),
+            (["eval", "--checkpoint", tree / "inputs" / "image.hdf5", "--episodes", "1"], "not a torch checkpoint")):
+        if match is None:   # a folder named like a file
+            (tmp_path / "empty.pt").mkdir()
+            match = "is a folder, but this output (export) is a file"
+        rc, err = run(capsys, *argv)
+        assert rc == 2 and match in err and len(err.strip().splitlines()) == 1, (argv, err)
+    assert sorted(os.listdir(tmp_path)) == ["empty", "empty.pt"]
 
 
 def test_export_onto_the_training_checkpoint_is_refused_and_the_run_still_resumes(tree, capsys, tmp_path):
@@ -218,7 +237,7 @@ def test_bad_files_are_one_line_not_a_traceback(tree, capsys, tmp_path):
     import argparse
     torch.save({"format": "dp_lab.checkpoint/1", "config": argparse.Namespace(x=1)}, tmp_path / "pickle.pt")
     (tmp_path / "half.pt").write_bytes((tree / "inputs" / "export.pt").read_bytes()[:5000])
-    for bad, match in (("pickle.pt", "is not a dp_lab checkpoint"), ("half.pt", "truncated or corrupt")):
+    for bad, match in (("pickle.pt", "is not a dp_lab checkpoint"), ("half.pt", "truncated")):
         rc, err = run(capsys, "eval", "--checkpoint", tmp_path / bad, "--episodes", "1")
         assert rc == 2 and match in err and "weights_only" not in err, err
         assert len(err.strip().splitlines()) == 1
@@ -302,3 +321,70 @@ def test_a_refused_checkpoint_is_one_line_and_train_never_resumes_an_export(tree
     rc, err = run(capsys, "train", "--dataset", tree / "inputs" / "lift.zarr", "--out", run_dir, *TINY)
     assert rc == 2 and "not a dp_lab training checkpoint" in err
     assert sorted(os.listdir(run_dir)) == ["checkpoint.pt"] and (run_dir / "checkpoint.pt").read_bytes() == b"garbage"
+
+
+def test_a_file_added_deep_inside_a_dp_lab_folder_keeps_it_from_being_replaced(tree, capsys, tmp_path):
+    out = tmp_path / "b.zarr"
+    assert run(capsys, "to-zarr", "--dataset", tree / "inputs" / "image.hdf5", "--out", out)[0] == 0
+    (out / "data" / "NOTES.txt").write_text("precious")
+    rc, err = run(capsys, "to-zarr", "--dataset", tree / "inputs" / "image.hdf5", "--out", out, "--overwrite")
+    assert rc == 2 and "data/ changed since dp_lab wrote it" in err
+    assert (out / "data" / "NOTES.txt").read_text() == "precious"
+    legacy = tmp_path / "image.zarr"            # a training cache of dp_lab <= 0.1 (no tree in its stamp)
+    shutil.copytree(out, legacy)
+    (legacy / safety.STAMP).unlink()
+    (legacy / "dp_lab_source.json").write_text('{"file": "image.hdf5", "bytes": 1, "mtime_ns": 1}')
+    assert safety.mark_of(legacy) == "training_cache"
+    with pytest.raises(safety.OutputError, match="holds 'data/NOTES.txt'"):
+        safety.Output(legacy, "training_cache", overwrite=True)
+
+
+def test_train_never_writes_through_a_link_in_its_run_folder(tree, capsys, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(tree / "inputs" / "run", run_dir)
+    (tmp_path / "mylog.jsonl").write_text('{"step": 0, "note": "mine"}\n')
+    (run_dir / "metrics.jsonl").unlink()
+    os.symlink(tmp_path / "mylog.jsonl", run_dir / "metrics.jsonl")
+    rc, err = run(capsys, "train", "--dataset", tree / "inputs" / "lift.zarr", "--out", run_dir, "--resume",
+                  "--steps", "4", *TINY)
+    assert rc == 2 and "metrics.jsonl is a link" in err
+    assert (tmp_path / "mylog.jsonl").read_text() == '{"step": 0, "note": "mine"}\n'
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("config", 5, "'config' is a int"), ("shapes", [1, 2], "'shapes' is a list"), ("ema", [1], "'ema' is a list"),
+    ("meta", "x", "'ema' or 'meta'"), ("model", None, "'model' is a NoneType"),
+])
+def test_hand_edited_checkpoints_are_refused_in_one_line_by_eval_and_export(tree, capsys, tmp_path, key, value,
+                                                                           match):
+    ckpt = torch.load(tree / "inputs" / "export.pt", weights_only=True)
+    ckpt[key] = value
+    torch.save(ckpt, tmp_path / "edited.pt")
+    for argv in (["eval", "--checkpoint", tmp_path / "edited.pt", "--episodes", "1"],
+                 ["export", "--checkpoint", tmp_path / "edited.pt", "--out", tmp_path / "copy.pt"]):
+        rc, err = run(capsys, *argv)
+        assert rc == 2 and match in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "copy.pt").exists()
+
+
+def test_a_train_that_fails_before_its_first_checkpoint_leaves_no_folder(tree, capsys, tmp_path):
+    trunc = tmp_path / "trunc.hdf5"
+    trunc.write_bytes((tree / "inputs" / "image.hdf5").read_bytes()[:50_000])
+    for argv in (["--dataset", trunc], ["--dataset", tree / "inputs" / "lift.zarr", "--set", 'obs.lowdim_keys=["nope"]'],
+                 ["--dataset", tree / "inputs" / "lift.zarr", "--set", "train.batch_size=65536"],
+                 ["--dataset", tree / "inputs" / "lift.zarr", "--set", "data.task=Stack"]):
+        rc, err = run(capsys, "train", "--out", tmp_path / "run", "--steps", "2", *argv)
+        assert rc == 2 and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "run").exists(), argv
+    assert "was recorded with 'Lift'" in err
+
+
+def test_resuming_on_another_dataset_needs_resume(tree, capsys, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(tree / "inputs" / "run", run_dir)
+    other = tmp_path / "other.zarr"
+    shutil.copytree(tree / "inputs" / "lift.zarr", other)
+    rc, err = run(capsys, "train", "--dataset", other, "--out", run_dir, "--steps", "3", *TINY)
+    assert rc == 2 and "was trained on" in err and "pass --resume" in err
+    rc, err = run(capsys, "train", "--dataset", other, "--out", run_dir, "--steps", "4", "--resume", *TINY)
+    assert rc == 0, err

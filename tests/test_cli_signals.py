@@ -215,3 +215,16 @@ def test_the_training_cache_never_replaces_a_zarr_dp_lab_did_not_write(tmp_path,
     assert sorted(os.listdir(theirs)) == [".zgroup", "notes.txt"] and not (tmp_path / "run").exists()
     with h5py.File(image) as f:   # the input is untouched too
         assert "dp_lab_kind" not in f.attrs
+
+
+def test_a_disk_that_fills_during_training_says_which_checkpoint_was_kept(mounts, image):
+    d = mounts / "small"
+    d.mkdir()
+    zarr_path = mounts / "b.zarr"
+    assert finish(dp_lab("to-zarr", "--dataset", image, "--out", zarr_path))[0] == 0
+    r = _unshare(f"mount -t tmpfs -o size=2500k tmpfs {d} && {sys.executable} -m dp_lab train --dataset {zarr_path} "
+                 f"--out {d}/run --steps 20 {' '.join(TINY)}; echo rc=$?; ls -A {d}/run")
+    assert "rc=2" in r.stdout, r
+    line = one_line(r.stderr, "error:")
+    assert "No space left on device" in line and f"kept what was finished before: {d}/run/checkpoint.pt" in line
+    assert r.stdout.split("rc=2", 1)[1].split() == [safety.STAMP, "checkpoint.pt", "metrics.jsonl"]

@@ -121,7 +121,7 @@ def test_an_error_in_the_work_leaves_the_old_output_and_no_temporary(tmp_path):
 
 
 def test_two_outputs_of_one_command_may_not_overlap_and_dry_run_stops_before_work(tmp_path, monkeypatch):
-    a, b = Output(tmp_path / "x.json", "eval"), Output(tmp_path / "x.json", "video")
+    a, b = Output(tmp_path / "x.json", "eval"), Output(tmp_path / "x.json", "study")
     with pytest.raises(OutputError, match="overlap"):
         safety.ready(a, b)
     monkeypatch.setattr(safety, "DRY_RUN", True)

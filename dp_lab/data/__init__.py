@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from ..runtime import lazy_attributes
 
-_LAZY = {"ReplayBuffer": "replay_buffer", "open_replay_buffer": "dataset", "SequenceSampler": "sampler", "SequenceDataset": "sampler",
+_LAZY = {"ReplayBuffer": "replay_buffer", "open_replay_buffer": "dataset", "SequenceSampler": "sampler",
+         "SequenceDataset": "sampler",
          "make_indices": "sampler", "split_episodes": "sampler"}
 
 __all__ = sorted(_LAZY)

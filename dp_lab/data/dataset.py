@@ -16,19 +16,21 @@ from .. import safety
 from .replay_buffer import ReplayBuffer
 from .robosuite_io import source_stamp
 
-__all__ = ["cache_plan", "open_replay_buffer"]
+__all__ = ["cache_plan", "open_replay_buffer", "check_dataset"]
 
 
 def cache_plan(path: Path):
     """(zarr path, Output to write it or None if it is up to date) for a dataset given as an hdf5.
 
-    The cache sits beside the hdf5 as ``<name>.zarr``. It is made again when the hdf5 changed (its
-    ``source_stamp`` differs), and never replaces a folder that is not a replay buffer dp_lab wrote.
+    The cache sits beside the hdf5 as ``<name>.zarr``. A replay buffer there made from this very file
+    (by ``to-zarr`` too) is used as it is. A training cache of an older version of the file is made
+    again; nothing else is ever replaced, not even a ``to-zarr`` buffer the user made on purpose.
     """
     cache = path.with_suffix(".zarr")
     if not path.is_file():
         raise FileNotFoundError(f"dataset {path}: no such file")
-    if safety.mark_of(cache) == "replay_buffer":
+    kind = safety.mark_of(cache)
+    if kind in ("replay_buffer", "training_cache"):
         try:
             attrs = ReplayBuffer.open(cache).attrs
         except (ValueError, FileNotFoundError):
@@ -37,8 +39,11 @@ def cache_plan(path: Path):
         stamp = attrs.get("source_stamp") or (json.loads(legacy.read_text()) if legacy.is_file() else None)
         if stamp == source_stamp(path):
             return cache, None
+    if kind == "replay_buffer":
+        raise safety.OutputError(f"{cache}, made with to-zarr, is older than {path}; train on it as it is with "
+                                 f"--dataset {cache}, or make it again with to-zarr --overwrite")
     try:
-        return cache, safety.Output(cache, "replay_buffer", overwrite=True, reads=[path])
+        return cache, safety.Output(cache, "training_cache", overwrite=True, reads=[path])
     except safety.OutputError as exc:
         raise safety.OutputError(f"can't cache {path} as {cache}: {exc}; or train on a .zarr made with "
                                  "`python -m dp_lab to-zarr`") from None
@@ -57,3 +62,32 @@ def open_replay_buffer(dataset: str | os.PathLike, progress: bool = True):
             hdf5_to_zarr(path, out)
         path = cache
     return ReplayBuffer.open(path)
+
+
+def check_dataset(path: str | os.PathLike, keys, task: str | None = None, robot: str | None = None) -> None:
+    """Before any work: the dataset has the obs ``keys`` a config wants, and was recorded in its task
+    and robot (when the file says). Raises a ValueError in one line; reads no frames."""
+    from .robosuite_io import _open, check_demos
+
+    path = Path(path)
+    if path.suffix in (".hdf5", ".h5"):
+        with _open(path) as f:
+            check_demos(f, need_obs=[k for k in keys if k != "action"])
+            env_args = f["data"].attrs.get("env_args")
+    else:
+        buf = ReplayBuffer.open(path)
+        missing = [k for k in keys if k not in buf]
+        if missing:
+            raise ValueError(f"dataset {path} has no {missing}; the config wants obs keys {list(keys)[1:]}. "
+                             f"It has {list(buf.keys)}")
+        env_args = buf.attrs.get("env_args")
+    meta = json.loads(env_args) if isinstance(env_args, str) and env_args.strip() else {}
+    kwargs = meta.get("env_kwargs", {}) if isinstance(meta, dict) else {}
+    recorded = {"data.task": meta.get("env_name") if isinstance(meta, dict) else None,
+                "data.robot": kwargs.get("robots") if isinstance(kwargs, dict) else None}
+    for name, want in (("data.task", task), ("data.robot", robot)):
+        got = recorded[name]
+        got = got[0] if isinstance(got, list) and len(got) == 1 else got
+        if want is not None and got and got != want:
+            raise ValueError(f"{name}={want!r}, but dataset {path} was recorded with {got!r}; set "
+                             f"{name}={got} (train --set {name}={got})")

@@ -300,7 +300,8 @@ class ReplayBuffer:
             json.dumps(attrs)
         except TypeError as err:
             raise ValueError(f"attrs must be JSON-serialisable ({err}); store e.g. env_args as a JSON string") from err
-        out = safety.as_output(path, "replay_buffer", overwrite=overwrite, reads=reads)
+        out = safety.as_output(path, ("replay_buffer", "training_cache"), overwrite=overwrite,
+                                reads=reads)
         with out.write() as tmp:   # removed on any error, KeyboardInterrupt included
             cls._write_into(tmp, episodes, zarr_format, attrs)
         return cls.open(out.shown)

@@ -594,7 +594,8 @@ def hdf5_to_zarr(dataset: str | os.PathLike, out: str | os.PathLike, obs_keys: S
     from .replay_buffer import ReplayBuffer
 
     dataset = Path(dataset)
-    target = safety.as_output(out, "replay_buffer", overwrite=overwrite, reads=[dataset])
+    target = safety.as_output(out, ("replay_buffer", "training_cache"), overwrite=overwrite,
+                              reads=[dataset])
     with _open(dataset) as f:
         names = check_demos(f, need_obs=obs_keys or ())
         if "obs" not in f["data"][names[0]]:
