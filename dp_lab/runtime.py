@@ -6,7 +6,12 @@ The README's numbers come from full runs (the variable unset).
 
 import os
 
-__all__ = ["FAST", "is_fast"]
+__all__ = ["FAST", "is_fast", "shipped", "REPO_URL"]
+
+# Where the course lives. Every Colab badge and install cell uses this address; to move the course,
+# run `python tools/set_repo.py https://github.com/<owner>/<name>`, which rewrites them all (a test
+# checks they agree).
+REPO_URL = "https://github.com/dp-lab/dp-lab"
 
 
 def is_fast() -> bool:
@@ -45,3 +50,20 @@ def lazy_attributes(package: str, table: dict[str, str], namespace: dict):
             return value
         raise AttributeError(f"module {package!r} has no attribute {name!r}")
     return __getattr__
+
+
+def shipped(*parts: str):
+    """The path of a file the course ships in the repository's ``data/`` folder, e.g.
+    ``shipped("checkpoints", "lift_image.pt")``, from any install: a clone (editable or on Colab),
+    or a wheel with ``DP_LAB_DATA`` pointing at a ``data/`` folder. Raises FileNotFoundError saying
+    where it looked."""
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parents[1] / "data"
+    places = [Path(os.environ["DP_LAB_DATA"])] if os.environ.get("DP_LAB_DATA") else []
+    places += [here, Path.cwd() / "data", Path("/content/dp-lab/data")]
+    for root in places:
+        if (root / "checkpoints").is_dir() and (root / Path(*parts)).exists():
+            return root / Path(*parts)
+    raise FileNotFoundError(f"shipped file {'/'.join(parts)!r} not found in {', '.join(map(str, places))}: the "
+                            "course's data/ folder comes with a clone of the repository; set DP_LAB_DATA to it")

@@ -1,0 +1,82 @@
+"""Install the course into a Colab runtime (or any Python that already has numpy 2 and torch).
+
+    python tools/colab_install.py          # run by every notebook's first cell on Colab, from the clone
+
+Colab's numpy 2 and torch stay as they are. robosuite 1.5.2 pins ``mink==0.0.5``, which pins numpy < 2,
+but mink serves only robosuite's whole-body IK (the GR1 humanoid), which the course never uses: robosuite
+imports it in a ``try`` and carries on without it. So robosuite is installed without its dependencies,
+and the ones the course does use are installed beside it. The course's tests pass on numpy 2 this way
+(.ci/run runs them in such an environment).
+
+Exit codes: 0 installed; 1 a step failed (its output is shown, and the step named); 3 installed, but a
+package the running notebook had already imported changed version, so the runtime must restart.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata as md
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# What the course needs beside what Colab has (torch, numpy, matplotlib, Pillow, scipy, opencv): the
+# pins of environment.txt, and robosuite's own run-time needs without mink.
+SKIP = {"torch", "numpy", "matplotlib", "jupyter", "pytest", "nbmake", "robosuite"}
+ROBOSUITE_NEEDS = ["numba", "scipy", "termcolor", "Pillow", "opencv-python"]
+WATCH = ["numpy", "torch", "scipy", "matplotlib"]   # already imported in a notebook: must not change
+
+
+def pins() -> list[str]:
+    out = []
+    for line in (ROOT / "environment.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line and not line.startswith("-") and line.split("==")[0].lower() not in SKIP:
+            out.append(line)
+    return out
+
+
+def versions() -> dict:
+    found = {}
+    for name in WATCH:
+        try:
+            found[name] = md.version(name)
+        except md.PackageNotFoundError:
+            found[name] = None
+    return found
+
+
+def pip(*args: str, what: str) -> None:
+    cmd = [sys.executable, "-m", "pip", "install", "-q", *args]
+    print(f"installing {what} ...", flush=True)
+    r = subprocess.run(cmd)
+    if r.returncode:
+        print(f"dp_lab install failed while installing {what}: `{' '.join(cmd)}` exited with {r.returncode}",
+              file=sys.stderr)
+        sys.exit(1)
+
+
+def main() -> int:
+    before = versions()
+    pip("--no-deps", "robosuite==1.5.2", what="robosuite 1.5.2 (without mink, which would pin numpy < 2)")
+    pip(*ROBOSUITE_NEEDS, *pins(), what="the course's dependencies")
+    pip("--no-deps", "-e", str(ROOT), what="dp_lab")
+    check = subprocess.run([sys.executable, "-c", "import dp_lab, robosuite, zarr, h5py, mujoco; "
+                            "print('dp_lab', dp_lab.__version__, 'robosuite', robosuite.__version__, "
+                            "'mujoco', mujoco.__version__)"], capture_output=True, text=True)
+    if check.returncode:
+        print(f"dp_lab install failed: the course does not import:\n{check.stderr[-2000:]}", file=sys.stderr)
+        return 1
+    print(check.stdout.strip())
+    changed = {k: (v, versions()[k]) for k, v in before.items() if versions()[k] != v}
+    if changed:
+        print("these packages changed version, so the runtime must restart: " +
+              ", ".join(f"{k} {a} -> {b}" for k, (a, b) in changed.items()), file=sys.stderr)
+        return 3
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PIP_DISABLE_PIP_VERSION_CHECK", "1")
+    sys.exit(main())
