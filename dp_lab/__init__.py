@@ -12,7 +12,7 @@ first use, so ``python -m dp_lab states-to-obs`` and its workers don't pay for i
 
 from __future__ import annotations
 
-from .runtime import FAST, REPO_URL, lazy_attributes, shipped
+from .runtime import FAST, REPO_URL, lazy_attributes, output_dir, shipped
 from . import robots as _robots  # noqa: F401  registers MyCobot with robosuite, now or when it loads
 
 __version__ = "0.1.0"
@@ -24,7 +24,7 @@ _LAZY = {
     "MinMaxNormalizer": "normalize", "DDIMScheduler": "schedulers", "DDPMScheduler": "schedulers",
 }
 
-__all__ = sorted(_LAZY) + ["FAST", "REPO_URL", "shipped", "__version__"]
+__all__ = sorted(_LAZY) + ["FAST", "REPO_URL", "output_dir", "shipped", "__version__"]
 
 
 __getattr__ = lazy_attributes(__name__, _LAZY, globals())

@@ -5,8 +5,9 @@ The README's numbers come from full runs (the variable unset).
 """
 
 import os
+import sys
 
-__all__ = ["FAST", "is_fast", "shipped", "REPO_URL"]
+__all__ = ["FAST", "is_fast", "shipped", "output_dir", "REPO_URL"]
 
 # Where the course lives. Every Colab badge and install cell uses this address; to move the course,
 # run `python tools/set_repo.py https://github.com/<owner>/<name>`, which rewrites them all (a test
@@ -67,3 +68,23 @@ def shipped(*parts: str):
             return root / Path(*parts)
     raise FileNotFoundError(f"shipped file {'/'.join(parts)!r} not found in {', '.join(map(str, places))}: the "
                             "course's data/ folder comes with a clone of the repository; set DP_LAB_DATA to it")
+
+
+def output_dir(name: str, drive: bool = False):
+    """Where a notebook keeps what it makes: ``outputs/<name>`` (``outputs/<name>_fast`` in fast mode, so
+    the two never mix). ``drive=True`` on Colab puts it on your Google Drive instead (mounted on first
+    use), so demos, zarr buffers and checkpoints outlive a runtime reset, and training, run again,
+    resumes from the checkpoint there."""
+    from pathlib import Path
+
+    base = Path("outputs")
+    if drive:
+        if "google.colab" not in sys.modules:
+            raise RuntimeError("output_dir(drive=True) is for Colab; elsewhere outputs/ is on your own disk")
+        if not Path("/content/drive/MyDrive").is_dir():
+            from google.colab import drive as gdrive
+            gdrive.mount("/content/drive")
+        base = Path("/content/drive/MyDrive/dp_lab/outputs")
+    out = base / (f"{name}_fast" if is_fast() else name)
+    out.mkdir(parents=True, exist_ok=True)
+    return out

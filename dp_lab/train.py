@@ -208,7 +208,8 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
                 safety.stamp_dir(run_dir, "train_run", entries=list(RUN_FILES))
             truncate_metrics(run_dir / "metrics.jsonl", int(ckpt["step"]) if ckpt else 0)
         try:
-            summary = _train(cfg, dataset, run_dir, ckpt, progress, stop_at, log, rank, world)
+            summary = _train(cfg, dataset, run_dir, ckpt, progress, stop_at, log, rank, world,
+                             other_data_ok=resume == "must")
         except KeyboardInterrupt:
             if fresh is not None:
                 raise KeyboardInterrupt(f"nothing of the new run was kept; {out_dir} is as it was") from None
@@ -219,8 +220,17 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     return summary
 
 
+def _fingerprint(buf) -> str:
+    """What a run was trained on, in a few bytes: the keys, step shapes and episode lengths of ``buf``."""
+    import hashlib
+    h = hashlib.sha256(buf.episode_ends.tobytes())
+    for k in buf.keys:
+        h.update(f"{k}{tuple(buf[k].shape[1:])}{buf[k].dtype}".encode())
+    return h.hexdigest()[:16]
+
+
 def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: bool, stop_at: int | None, log,
-           rank: int, world: int) -> dict:
+           rank: int, world: int, other_data_ok: bool = False) -> dict:
     from tqdm.auto import tqdm
 
     from .checkpoint import save_checkpoint
@@ -269,7 +279,12 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     step, elapsed = 0, 0.0
     resumed_noise = None
 
+    fingerprint = _fingerprint(buf)
     if ckpt is not None:
+        was = ckpt.get("meta", {}).get("dataset_fingerprint")
+        if was and was != fingerprint and not other_data_ok:
+            raise ValueError(f"{ckpt_path} was trained on other data than {buf.path} holds now (its episodes "
+                             "differ): pass --resume (resume='must') to go on training on it, or use a new --out")
         if ckpt["shapes"] != shapes:
             raise ValueError(f"{ckpt_path} was trained on data of shapes {ckpt['shapes']}, this dataset has {shapes}")
         policy.load_state_dict(ckpt["model"])
@@ -297,7 +312,8 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
             "config": cfg.to_dict(), "shapes": shapes, "model": policy.state_dict(), "ema": ema.state_dict(),
             "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(), "step": step,
             "torch_rng": torch.get_rng_state(), "noise_rng": gen.get_state(),
-            "meta": {"dataset": str(_Path(dataset)), "train_seconds": elapsed, "device": str(device),
+            "meta": {"dataset": str(_Path(dataset)), "dataset_fingerprint": fingerprint,
+                     "train_seconds": elapsed, "device": str(device),
                      "world_size": world, "train_episodes": len(train_ids), "val_episodes": len(val_ids),
                      "metrics": metrics, "torch": str(torch.__version__)}})
 

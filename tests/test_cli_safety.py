@@ -388,3 +388,32 @@ def test_resuming_on_another_dataset_needs_resume(tree, capsys, tmp_path):
     assert rc == 2 and "was trained on" in err and "pass --resume" in err
     rc, err = run(capsys, "train", "--dataset", other, "--out", run_dir, "--steps", "4", "--resume", *TINY)
     assert rc == 0, err
+
+
+def test_a_run_is_not_resumed_on_changed_data_without_resume(tree, capsys, tmp_path):
+    from dp_lab.data.replay_buffer import ReplayBuffer
+    data = tmp_path / "x.zarr"
+    shutil.copytree(tree / "inputs" / "lift.zarr", data)
+    base = ["train", "--dataset", data, "--out", tmp_path / "run", *TINY]
+    assert run(capsys, *base, "--steps", "3")[0] == 0
+    src = ReplayBuffer.open(tree / "inputs" / "lift.zarr")
+    ReplayBuffer.write(data, [src.get_episode(i) for i in range(4)], overwrite=True)   # one demo fewer
+    rc, err = run(capsys, *base, "--steps", "3")
+    assert rc == 2 and "trained on other data" in err and "pass --resume" in err, err
+    rc, err = run(capsys, *base, "--steps", "4", "--resume")
+    assert rc == 0, err
+
+
+def test_output_dir_keeps_fast_runs_apart_and_drive_is_for_colab(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("DP_LAB_FAST", "1")
+    assert dp_lab_output_dir("03_lift") == Path("outputs/03_lift_fast") and Path("outputs/03_lift_fast").is_dir()
+    monkeypatch.setenv("DP_LAB_FAST", "0")
+    assert dp_lab_output_dir("03_lift") == Path("outputs/03_lift")
+    with pytest.raises(RuntimeError, match="for Colab"):
+        dp_lab_output_dir("03_lift", drive=True)
+
+
+def dp_lab_output_dir(*a, **kw):
+    import dp_lab
+    return dp_lab.output_dir(*a, **kw)

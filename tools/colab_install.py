@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # What the course needs beside what Colab has (torch, numpy, matplotlib, Pillow, scipy, opencv): the
 # pins of environment.txt, and robosuite's own run-time needs without mink.
-SKIP = {"torch", "numpy", "matplotlib", "jupyter", "pytest", "nbmake", "robosuite"}
+SKIP = {"torch", "numpy", "matplotlib", "jupyter", "pytest", "nbmake", "diffusers", "robosuite"}
 ROBOSUITE_NEEDS = ["numba", "scipy", "termcolor", "Pillow", "opencv-python"]
 WATCH = ["numpy", "torch", "scipy", "matplotlib"]   # already imported in a notebook: must not change
 

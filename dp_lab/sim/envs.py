@@ -2,8 +2,9 @@
 
 robosuite and MuJoCo are imported inside the functions that need them, so importing this module is
 cheap. Importing it does one thing: on a Linux machine with no display and no ``MUJOCO_GL`` set, it
-sets ``MUJOCO_GL=egl`` (see :func:`configure_gl`), because MuJoCo picks its GL backend when it is
-first imported.
+picks the headless GL backend that works here, EGL (GPU or Mesa) or else OSMesa (CPU), sets
+``MUJOCO_GL`` to it and says so in one line (see :func:`configure_gl`), because MuJoCo picks its GL
+backend when it is first imported. Child processes inherit the choice.
 
 Episode seeds. Episode ``seed`` is the same episode everywhere: :func:`reset_seeded` reseeds the
 generator robosuite draws cube placement and robot init noise from. Training demos use seeds from
@@ -33,6 +34,7 @@ from __future__ import annotations
 import importlib.metadata
 import os
 import re
+import subprocess
 import sys
 import traceback
 
@@ -116,16 +118,33 @@ def check_versions() -> None:
         raise RuntimeError(problem)
 
 
-def configure_gl() -> str | None:
-    """On headless Linux with ``MUJOCO_GL`` unset, choose EGL; return the ``MUJOCO_GL`` in effect.
+HEADLESS_GL = ("egl", "osmesa")   # tried in this order where there is no display
 
-    Must run before mujoco is first imported (MuJoCo and robosuite read the variable at import).
-    An explicit ``MUJOCO_GL`` (egl, osmesa, glfw, ...) is always left alone.
+
+def gl_works(backend: str) -> bool:
+    """Whether MuJoCo can make an offscreen GL context with ``backend``, tried in a fresh process."""
+    code = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free()"
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    try:
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def configure_gl(environ=os.environ, probe=gl_works, say=lambda msg: print(msg, file=sys.stderr)) -> str | None:
+    """On headless Linux with ``MUJOCO_GL`` unset, choose the first of HEADLESS_GL that works and say which.
+
+    Returns the ``MUJOCO_GL`` in effect. Must run before mujoco is first imported (MuJoCo and robosuite
+    read the variable at import). An explicit ``MUJOCO_GL`` (egl, osmesa, glfw, ...) is always left
+    alone. If none works, EGL is set, so the first render fails with the fix (:data:`_GL_FIX`).
     """
-    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
-        os.environ["MUJOCO_GL"] = "egl"
-        os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    return os.environ.get("MUJOCO_GL")
+    if "MUJOCO_GL" not in environ and not environ.get("DISPLAY") and sys.platform.startswith("linux"):
+        chosen = next((b for b in HEADLESS_GL if probe(b)), None)
+        environ["MUJOCO_GL"] = chosen or "egl"
+        environ.setdefault("PYOPENGL_PLATFORM", environ["MUJOCO_GL"])
+        say(f"dp_lab: no display, so MuJoCo renders offscreen with {chosen.upper()} (MUJOCO_GL={chosen})" if chosen
+            else f"dp_lab: no display, and neither EGL nor OSMesa works here; rendering will fail. {_GL_FIX}")
+    return environ.get("MUJOCO_GL")
 
 
 configure_gl()
