@@ -8,7 +8,6 @@ with numpy 2) and runs it there. The clone is of this checkout's HEAD commit, so
 """
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -43,10 +42,11 @@ def test_notebook_runs_from_its_own_first_cell(nb, tmp_path_factory):
     assert "colab_install.py" in first.source and 'REPO = "' in first.source
     first.source = set_repo.CELL.sub(f'REPO = "{ROOT.as_uri()}"', first.source)   # this checkout, via REPO
     book.cells.insert(0, nbformat.v4.new_code_cell(COLAB))
+    book.cells.append(nbformat.v4.new_code_cell("import dp_lab, numpy; print('RAN ON', dp_lab.__file__, numpy.__version__)"))
     os.environ.update(DP_LAB_CLONE=str(work / "dp-lab"), DP_LAB_FAST="1")
     NotebookClient(book, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(work)}}).execute()
     outputs = [o for c in book.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
-    installed = subprocess.run([sys.executable, "-c", "import dp_lab; print(dp_lab.__file__)"],
-                               capture_output=True, text=True).stdout
-    assert str(work / "dp-lab") in installed   # the notebook ran on the course its first cell installed
+    ran = "".join(o.get("text", "") for o in book.cells[-1].outputs)
+    # the notebook ran on the course its first cell cloned and installed, with numpy 2
+    assert f"RAN ON {work / 'dp-lab' / 'dp_lab' / '__init__.py'} 2." in ran, ran
