@@ -26,7 +26,7 @@ from torch import nn
 
 from .config import SchedulerConfig, UnetConfig
 from .nets.unet1d import ConditionalUnet1D
-from .schedulers import DDPMScheduler, make_scheduler
+from .schedulers import DDPMScheduler, make_scheduler, randn
 
 __all__ = ["ConditionalDiffusion"]
 
@@ -58,10 +58,11 @@ class ConditionalDiffusion(nn.Module):
         self._check(action, cond)
         b = action.shape[0]
         if noise is None:
-            noise = torch.randn(action.shape, generator=generator, dtype=action.dtype, device=action.device)
-        if timesteps is None:
+            noise = randn(action.shape, generator, like=action)
+        if timesteps is None:   # drawn where the generator lives, like the noise (see schedulers.randn)
             timesteps = torch.randint(0, self.noise_scheduler.num_train_timesteps, (b,), generator=generator,
-                                      device=action.device)
+                                      device=generator.device if generator is not None else action.device)
+            timesteps = timesteps.to(action.device)
         noisy = self.noise_scheduler.add_noise(action, noise, timesteps)
         pred = self.net(noisy, timesteps, cond)
         target = self.noise_scheduler.training_target(action, noise, timesteps)
@@ -85,8 +86,7 @@ class ConditionalDiffusion(nn.Module):
         sched = make_scheduler(sampler, **cfg.scheduler_kwargs())
         sched.set_timesteps(steps)
         shape = (cond.shape[0], self.horizon, self.action_dim)
-        x = noise if noise is not None else torch.randn(shape, generator=generator, dtype=cond.dtype,
-                                                        device=cond.device)
+        x = noise if noise is not None else randn(shape, generator, like=cond)
         path = [x]
         extra = {"eta": eta} if sampler == "ddim" else {}
         for t in sched.timesteps.tolist():

@@ -51,6 +51,16 @@ def make_betas(num_train_timesteps: int, beta_schedule: str = "squaredcos_cap_v2
     raise ValueError(f"unknown beta_schedule {beta_schedule!r}; choose one of {BETA_SCHEDULES}")
 
 
+def randn(shape, generator: torch.Generator | None, like: torch.Tensor) -> torch.Tensor:
+    """Gaussian noise of ``shape`` with ``like``'s dtype and device, drawn on ``generator``'s device.
+
+    A seeded CPU generator then gives the same noise whether the model runs on the CPU or a GPU
+    (torch refuses a CPU generator for a CUDA draw); on the CPU this is plain ``torch.randn``.
+    """
+    device = generator.device if generator is not None else like.device
+    return torch.randn(shape, generator=generator, dtype=like.dtype, device=device).to(like.device)
+
+
 class _Scheduler:
     def __init__(self, num_train_timesteps: int = 100, beta_start: float = 1e-4, beta_end: float = 2e-2,
                  beta_schedule: str = "squaredcos_cap_v2", prediction_type: str = "epsilon",
@@ -125,7 +135,7 @@ class _Scheduler:
             if noise.shape != x.shape:
                 raise ValueError(f"noise must have the sample's shape {tuple(x.shape)}, got {tuple(noise.shape)}")
             return noise
-        return torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
+        return randn(x.shape, generator, like=x)
 
     def _abar(self, t: int, final: torch.Tensor) -> torch.Tensor:
         return self.alphas_cumprod[t] if t >= 0 else final

@@ -8,6 +8,10 @@ imports it in a ``try`` and carries on without it. So robosuite is installed wit
 and the ones the course does use are installed beside it. The course's tests pass on numpy 2 this way
 (.ci/run runs them in such an environment).
 
+Rendering: a CPU runtime has no GPU driver behind EGL. The script tries EGL (Mesa's or a GPU's) and
+then OSMesa; if neither works it installs OSMesa (``apt-get install libosmesa6``) and tries again.
+``dp_lab.sim.envs`` then picks the backend that works in the notebook, and says which.
+
 Exit codes: 0 installed; 1 a step failed (its output is shown, and the step named); 3 installed, but a
 package the running notebook had already imported changed version, so the runtime must restart.
 """
@@ -69,6 +73,14 @@ def main() -> int:
         print(f"dp_lab install failed: the course does not import:\n{check.stderr[-2000:]}", file=sys.stderr)
         return 1
     print(check.stdout.strip())
+    gl = "import sys; from dp_lab.sim import envs; print(next((b for b in envs.HEADLESS_GL if envs.gl_works(b)), ''))"
+    found = subprocess.run([sys.executable, "-c", gl], capture_output=True, text=True).stdout.strip()
+    if not found and os.environ.get("DISPLAY") is None:
+        print("neither EGL nor OSMesa renders here: installing OSMesa (apt-get install libosmesa6) ...", flush=True)
+        subprocess.run(["apt-get", "update", "-qq"], capture_output=True)
+        subprocess.run(["apt-get", "install", "-y", "-qq", "libosmesa6"], capture_output=True)
+        found = subprocess.run([sys.executable, "-c", gl], capture_output=True, text=True).stdout.strip()
+    print(f"rendering: {found.upper() or 'NONE WORKS (see dp_lab.sim.envs._GL_FIX)'}")
     changed = {k: (v, versions()[k]) for k, v in before.items() if versions()[k] != v}
     if changed:
         print("these packages changed version, so the runtime must restart: " +
