@@ -417,3 +417,10 @@ def test_output_dir_keeps_fast_runs_apart_and_drive_is_for_colab(tmp_path, monke
 def dp_lab_output_dir(*a, **kw):
     import dp_lab
     return dp_lab.output_dir(*a, **kw)
+
+
+def test_a_failed_collection_is_one_line_and_writes_nothing(capsys, tmp_path):
+    rc, err = run(capsys, "collect", "--n-demos", "1", "--max-steps", "1", "--out", tmp_path / "demo.hdf5")
+    line = [ln for ln in err.splitlines() if ln.startswith("error:")]
+    assert rc == 2 and len(line) == 1 and "only 0 of 1 Lift demos succeeded" in line[0], err
+    assert "nothing was written" in line[0] and os.listdir(tmp_path) == []

@@ -7,7 +7,8 @@
         write_everything_to(tmp)
     # checked again, then renamed into place atomically: the output is the old one or the new one, whole
 
-The rules, each tested in ``tests/test_safety.py``:
+The rules, each tested in ``tests/test_safety.py`` (the marks are :mod:`.marks`; temporaries, renames,
+locks and the cleanup are :mod:`.files`):
 
 1. **Never replace what dp_lab did not make.** An existing output is replaced only with ``overwrite``
    and only if it carries dp_lab's mark of the same *kind*. The mark lives in the content, never in
@@ -27,174 +28,29 @@ The rules, each tested in ``tests/test_safety.py``:
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import datetime
 import errno
-import fcntl
 import json
 import os
-import re
-import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Iterator
 
-__all__ = ["MARK", "STAMP", "OutputError", "DryRun", "Output", "as_output", "ready", "mark_of", "stamp_dir",
-           "lock_dir", "replace_text", "committed", "png_metadata", "mp4_args", "check_reads", "write_json",
-           "save_figure", "clean_stale"]
+from .files import EXCHANGE as _EXCHANGE, NOREPLACE as _NOREPLACE, OutputError, clean_stale, lock_dir
+from .files import _START, rename as _rename, replace_text, rmtree as _rmtree, temp_prefix  # noqa: F401
+from .marks import MARK, STAMP, SUFFIXES, foreign as _foreign, mark_of, mp4_args, png_metadata, stamp_dir
 
-MARK = "dp_lab_kind"          # the mark's key in every format
-STAMP = ".dp_lab.json"        # a folder's mark: {"dp_lab_kind": kind, "entries": [names dp_lab put there]}
-_TMP = re.compile(r"^\.(?P<name>.+)\.dp_lab-tmp-(?P<pid>\d+)-(?P<start>\d+)-[^/]+$")
-# What each file kind is written as; the other kinds are folders (replay_buffer, training_cache,
-# train_run, quickstart).
-SUFFIXES = {"demo": (".hdf5", ".h5"), "observations": (".hdf5", ".h5"), "checkpoint": (".pt",), "export": (".pt",),
-            "eval": (".json",), "study": (".json",), "summary": (".json",), "plot": (".png",), "video": (".mp4",)}
-_RUN_ENTRIES = {"checkpoint.pt", "metrics.jsonl", STAMP}
-_ZARR_ENTRIES = {".zgroup", ".zattrs", "zarr.json", "data", "meta", "dp_lab_source.json", STAMP}
-_ZARR_NAME = re.compile(r"^(\d+(\.\d+)*|\.zarray|\.zattrs|\.zgroup|zarr\.json|c)$")
+__all__ = ["MARK", "STAMP", "SUFFIXES", "OutputError", "DryRun", "Output", "as_output", "ready", "mark_of",
+           "stamp_dir", "lock_dir", "replace_text", "committed", "png_metadata", "mp4_args", "check_reads",
+           "write_json", "save_figure", "clean_stale"]
+
 _committed: list[Path] = []   # what this process has put in place, for "interrupted: kept ..." messages
 DRY_RUN = False               # set by the CLI's --dry-run: ready() raises DryRun with the plan
 
 
-class OutputError(ValueError):
-    """An output that dp_lab refuses to write, with the reason and what to do, in one line."""
-
-
 class DryRun(Exception):
     """Raised by :func:`ready` under --dry-run: the checks passed; the message is the plan."""
-
-
-# -- marks -------------------------------------------------------------------------------------
-
-def mark_of(path: str | os.PathLike) -> str | None:
-    """The kind dp_lab marked ``path`` with, or None (absent, a link, unmarked, unreadable)."""
-    p = Path(path)
-    try:
-        if p.is_symlink() or not p.exists():
-            return None
-        if p.is_dir():
-            return _dir_mark(p)[0]
-        suffix = p.suffix.lower()
-        if suffix in (".hdf5", ".h5"):
-            import h5py
-            if not h5py.is_hdf5(p):
-                return None
-            with h5py.File(p, "r") as f:
-                kind = f.attrs.get(MARK)
-            return kind.decode() if isinstance(kind, bytes) else (str(kind) if kind is not None else None)
-        if suffix == ".json":
-            d = json.loads(p.read_text())
-            return d.get(MARK) if isinstance(d, dict) else None
-        if suffix == ".png":
-            return _png_text(p).get(MARK)
-        if suffix == ".mp4":
-            return _mp4_mark(p)
-        if suffix == ".pt":
-            from .checkpoint import checkpoint_kind
-            return checkpoint_kind(p)
-    except Exception:  # noqa: BLE001 - unreadable means unmarked: it is left alone
-        return None
-    return None
-
-
-def _dir_mark(p: Path) -> tuple[str | None, set[str] | None, dict | None]:
-    """(kind, entries dp_lab put there, {subfolder: [files, bytes]} when written) of a folder.
-
-    Folders of dp_lab <= 0.1 count too: a training cache (a zarr holding its source stamp file) and a
-    training run (a dp_lab checkpoint and its metrics, nothing else).
-    """
-    stamp = p / STAMP
-    if stamp.is_file() and not stamp.is_symlink():
-        d = json.loads(stamp.read_text() or "{}")
-        if isinstance(d, dict) and isinstance(d.get(MARK), str):
-            return d[MARK], set(d.get("entries", [])) | {STAMP}, d.get("tree")
-    old = p / "dp_lab_source.json"
-    if old.is_file() and (p / ".zgroup").is_file() and (p / "meta").is_dir():
-        if set(json.loads(old.read_text())) == {"file", "bytes", "mtime_ns"}:
-            return "training_cache", _ZARR_ENTRIES, None
-    names = set(os.listdir(p))
-    if "checkpoint.pt" in names and names <= _RUN_ENTRIES and mark_of(p / "checkpoint.pt") == "checkpoint":
-        return "train_run", _RUN_ENTRIES, None
-    return None, None, None
-
-
-def _tree(d: Path) -> dict:
-    """{subfolder: [files, bytes]} of folder ``d``: what tells a folder dp_lab wrote from one changed since."""
-    out = {}
-    for sub in sorted(e for e in d.iterdir() if e.is_dir() and not e.is_symlink()):
-        sizes = [f.stat().st_size for f in sub.rglob("*") if f.is_file() or f.is_symlink()]
-        out[sub.name] = [len(sizes), sum(sizes)]
-    return out
-
-
-def _foreign(p: Path, kind: str) -> str | None:
-    """Something in dp_lab's folder ``p`` that dp_lab did not put there, or None."""
-    _, entries, tree = _dir_mark(p)
-    extra = sorted(n for n in set(os.listdir(p)) - (entries or set()) if not _TMP.match(n))
-    if extra:
-        return repr(extra[0])
-    if tree is not None:
-        now = _tree(p)
-        changed = [k for k in sorted(set(tree) | set(now)) if now.get(k) != tree.get(k)]
-        return f"{changed[0]}/ changed since dp_lab wrote it (files added, removed or resized)" if changed else None
-    if kind in ("replay_buffer", "training_cache"):   # an older cache, without a tree: zarr's names only
-        for f in sorted(p.rglob("*")):
-            rel = f.relative_to(p).parts
-            if f.is_file() and rel[0] in ("data", "meta"):
-                if not all(_ZARR_NAME.match(x) for x in (rel[1:] if len(rel) == 2 else rel[2:])):
-                    return repr("/".join(rel))
-    return None
-
-
-def stamp_dir(d: str | os.PathLike, kind: str, entries: list[str] | None = None, tree: bool = False) -> None:
-    """Mark folder ``d`` as dp_lab's ``kind``; ``entries`` are the names dp_lab put (or will put) in it.
-
-    ``tree`` also records each subfolder's file count and size (for a folder written once, like a zarr).
-    """
-    d = Path(d)
-    names = sorted(set(entries if entries is not None else os.listdir(d)) - {STAMP})
-    stamp = {MARK: kind, "entries": names}
-    if tree:
-        stamp["tree"] = _tree(d)
-    replace_text(d / STAMP, json.dumps(stamp))
-
-
-def png_metadata(kind: str) -> dict:
-    """``savefig(..., metadata=png_metadata(kind))`` marks a PNG."""
-    return {MARK: kind, "Software": "dp_lab"}
-
-
-def mp4_args(kind: str) -> list[str]:
-    """ffmpeg arguments that mark an MP4 (a comment in its metadata)."""
-    return ["-metadata", f"comment={MARK}={kind}"]
-
-
-def _png_text(p: Path) -> dict:
-    data = p.read_bytes()
-    if data[:8] != b"\x89PNG\r\n\x1a\n":
-        return {}
-    out, i = {}, 8
-    while i + 8 <= len(data):
-        n, typ = int.from_bytes(data[i:i + 4], "big"), data[i + 4:i + 8]
-        if typ == b"tEXt":
-            key, _, value = data[i + 8:i + 8 + n].partition(b"\0")
-            out[key.decode("latin-1")] = value.decode("latin-1")
-        if typ == b"IEND":
-            break
-        i += 12 + n
-    return out
-
-
-def _mp4_mark(p: Path) -> str | None:
-    size = p.stat().st_size
-    with open(p, "rb") as f:   # ffmpeg writes the metadata in the moov box, at the end
-        head = f.read(1 << 16)
-        f.seek(max(0, size - (1 << 16)))
-        tail = f.read()
-    m = re.search(rb"dp_lab_kind=([a-z_]+)", head + tail)
-    return m.group(1).decode() if m and head[4:8] == b"ftyp" else None
 
 
 # -- checks ------------------------------------------------------------------------------------
@@ -304,7 +160,7 @@ class Output:
         parent = self.path.parent
         parent.mkdir(parents=True, exist_ok=True)
         clean_stale(parent, self.log)
-        holder = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.dp_lab-tmp-{os.getpid()}-{_START}-",
+        holder = Path(tempfile.mkdtemp(prefix=temp_prefix(self.path.name),
                                        dir=parent))
         tmp = holder / self.path.name
         try:
@@ -414,119 +270,3 @@ def save_figure(target: "Output", fig, **savefig_kw) -> Path:
 def committed() -> list[Path]:
     """Paths this process has put in place so far, oldest first."""
     return list(_committed)
-
-
-# -- locks, renames, cleanup ------------------------------------------------------------------
-
-_held: set[str] = set()   # folders this process holds locked (a nested lock_dir is then a no-op)
-
-
-@contextlib.contextmanager
-def lock_dir(d: Path, wait: bool = True, what: str = "written") -> Iterator[None]:
-    """An exclusive lock on folder ``d`` among dp_lab processes (released when the process dies).
-
-    ``wait=False`` fails at once with an OutputError if another process holds it.
-    """
-    key = os.path.realpath(d)
-    if key in _held:
-        yield
-        return
-    fd = os.open(d, os.O_RDONLY)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
-        except BlockingIOError:
-            raise OutputError(f"{d} is being {what} by another dp_lab process right now; wait for it to "
-                              "finish or choose another path") from None
-        _held.add(key)
-        try:
-            yield
-        finally:
-            _held.discard(key)
-    finally:
-        os.close(fd)
-
-
-def replace_text(path: Path, text: str) -> None:
-    """Write a small text file of dp_lab's own atomically (a temp beside it, then a rename)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.dp_lab-tmp-{os.getpid()}-{_START}-", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)   # as open() would have made it, not mkstemp's 0600
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-_NOREPLACE, _EXCHANGE = 1, 2   # renameat2 flags
-_libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
-
-
-def _rename(src: Path, dst: Path, flag: int) -> None:
-    """renameat2 with RENAME_NOREPLACE or RENAME_EXCHANGE; without it, a plain rename under our lock."""
-    fn = getattr(_libc, "renameat2", None)
-    if fn is not None:
-        if fn(-100, os.fsencode(src), -100, os.fsencode(dst), flag) == 0:
-            return
-        err = ctypes.get_errno()
-        if err not in (errno.ENOSYS, errno.EINVAL) or flag == _EXCHANGE:
-            raise OSError(err, os.strerror(err), str(dst))
-    if flag == _EXCHANGE:
-        raise OSError(errno.ENOSYS, "no atomic exchange here", str(dst))
-    if os.path.lexists(dst):
-        raise FileExistsError(errno.EEXIST, "exists", str(dst))
-    os.rename(src, dst)
-
-
-def _start_time(pid: int) -> int:
-    """The process's start time in clock ticks since boot (tells a live pid from a reused one)."""
-    try:
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19])
-    except (OSError, IndexError, ValueError):
-        return 0
-
-
-_START = _start_time(os.getpid())
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)
-
-
-def _alive(pid: int, start: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return not start or _start_time(pid) in (start, 0)
-
-
-def clean_stale(d: Path, log: Callable[[str], None] = print) -> list[Path]:
-    """Remove dp_lab temporaries in ``d`` whose process is gone; put back an output a kill left aside."""
-    removed = []
-    for entry in sorted(d.iterdir()) if d.is_dir() else []:
-        m = _TMP.match(entry.name)
-        if not m or entry.is_symlink() or _alive(int(m["pid"]), int(m["start"])):
-            continue
-        target, old = d / m["name"], entry / (m["name"] + ".old")
-        if old.exists() and not os.path.lexists(target):
-            os.rename(old, target)
-            log(f"put back {target}: a killed run (pid {m['pid']}) had moved it aside to replace it")
-        _rmtree(entry)
-        log(f"removed {entry}, left by a dp_lab run that was killed (pid {m['pid']})")
-        removed.append(entry)
-    return removed
-
-
-def _rmtree(p: Path) -> None:
-    for _ in range(5):   # zarr's I/O thread may still be finishing a write after an error
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p, ignore_errors=True)
-        else:
-            p.unlink(missing_ok=True)
-        if not os.path.lexists(p):
-            return
-        import time
-        time.sleep(0.1)
