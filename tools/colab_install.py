@@ -51,14 +51,25 @@ def versions() -> dict:
     return found
 
 
+# pip's closing note on robosuite's own pins, which are left out on purpose (mink and its solver, and
+# pynput, for robosuite's keyboard device): expected, so not shown as an ERROR to a learner
+EXPECTED = ("pip's dependency resolver does not currently take into account", "robosuite 1.5.2 requires mink",
+            "robosuite 1.5.2 requires pynput", "robosuite 1.5.2 requires qpsolvers")
+
+
 def pip(*args: str, what: str) -> None:
     cmd = [sys.executable, "-m", "pip", "install", "-q", *args]
     print(f"installing {what} ...", flush=True)
-    r = subprocess.run(cmd)
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    lines = [ln for ln in (r.stdout + r.stderr).splitlines()
+             if not any(e in ln for e in EXPECTED) and not ln.startswith("WARNING: Location ")]
     if r.returncode:
+        print("\n".join(lines[-40:]), file=sys.stderr)
         print(f"dp_lab install failed while installing {what}: `{' '.join(cmd)}` exited with {r.returncode}",
               file=sys.stderr)
         sys.exit(1)
+    if any(e in r.stdout + r.stderr for e in EXPECTED[1:]):
+        print("  (pip notes that robosuite wants mink, qpsolvers and pynput: left out on purpose, see above)")
 
 
 def main() -> int:
