@@ -367,11 +367,19 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; an expected failure is one line on stderr and exit code 2."""
     previous = signal.signal(signal.SIGTERM, _interrupted) if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL \
         else None
+    try:
+        return _run(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: list[str] | None) -> int:
     debug = os.environ.get("DP_LAB_DEBUG", "") not in ("", "0")
     try:
         from . import safety
         from .data.robosuite_io import CollectionError
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:   # while importing: nothing has started
         print("interrupted: nothing written", file=sys.stderr)
         return 2
     before = len(safety.committed())
@@ -397,8 +405,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     finally:
         safety.DRY_RUN = False
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

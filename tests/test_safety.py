@@ -143,7 +143,7 @@ def test_temporaries_of_killed_runs_are_removed_and_a_half_replaced_output_put_b
     stale_b = tmp_path / f".b.zarr.dp_lab-tmp-{dead}-1-def"
     (stale_b / "b.zarr.old").mkdir(parents=True)           # b.zarr, moved aside by a kill mid-replace
     (stale_b / "b.zarr.old" / "chunk").write_text("old data")
-    live = tmp_path / f".c.json.dp_lab-tmp-{os.getpid()}-{safety._START}-xyz"
+    live = tmp_path / f".c.json.dp_lab-tmp-{os.getpid()}-{safety.files._START}-xyz"
     live.mkdir()                                           # a run still writing: left alone
     messages = []
     removed = safety.clean_stale(tmp_path, messages.append)

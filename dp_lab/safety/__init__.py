@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Iterator
 
 from .files import EXCHANGE as _EXCHANGE, NOREPLACE as _NOREPLACE, OutputError, clean_stale, lock_dir
-from .files import _START, rename as _rename, replace_text, rmtree as _rmtree, temp_prefix  # noqa: F401
+from .files import rename as _rename, replace_text, rmtree as _rmtree, temp_prefix
 from .marks import MARK, STAMP, SUFFIXES, foreign as _foreign, mark_of, mp4_args, png_metadata, stamp_dir
 
 __all__ = ["MARK", "STAMP", "SUFFIXES", "OutputError", "DryRun", "Output", "as_output", "ready", "mark_of",
