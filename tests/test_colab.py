@@ -1,6 +1,7 @@
 """Colab, without Colab: the one repository address, the install cell's failures, shipped data from a
 wheel, and the headless GL choice. ``tests/test_colab_like.py`` then runs every notebook the Colab way."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -85,6 +86,7 @@ def test_colab_install_keeps_numpy_and_torch_and_installs_robosuite_without_mink
     assert "mink" not in " ".join(colab_install.ROBOSUITE_NEEDS)
 
 
+@pytest.mark.skipif(importlib.util.find_spec("setuptools") is None, reason="building the wheel needs setuptools here")
 def test_shipped_data_is_found_from_a_checkout_and_from_a_wheel_outside_the_source_tree(tmp_path):
     assert dp_lab.shipped("checkpoints", "lift_lowdim.pt") == ROOT / "data" / "checkpoints" / "lift_lowdim.pt"
     with pytest.raises(FileNotFoundError, match="'checkpoints/nope.pt' not found in .*set DP_LAB_DATA"):
