@@ -175,6 +175,10 @@ def cmd_study(a: argparse.Namespace) -> int:
     from .checkpoint import load_policy
     if not a.plot.lower().endswith(".png"):
         raise ValueError(f"--plot {a.plot}: the plot is written as a .png")
+    if a.which == "data":
+        return _study_data(a)
+    if not a.checkpoint:
+        raise ValueError(f"study {a.which} needs --checkpoint: the policy it studies")
     if a.which == "modes" and not a.dataset:
         raise ValueError("study modes needs --dataset: the data the regression baseline trains on")
     reads = [a.checkpoint, a.dataset]
@@ -183,6 +187,7 @@ def cmd_study(a: argparse.Namespace) -> int:
     safety.ready(json_out, plot_out)
     policy = load_policy(a.checkpoint)
     task, robot = policy.cfg.data.task, policy.cfg.data.robot
+    a.seed = studies.STUDY_SEEDS_START if a.seed is None else a.seed
     if a.which == "horizon":
         values = a.values or [1, 2, 4, 8, policy.horizon - policy.n_obs_steps + 1]
         out = studies.horizon_study(policy, task, values, episodes=a.episodes, seed_start=a.seed, robot=robot)
@@ -208,6 +213,29 @@ def cmd_study(a: argparse.Namespace) -> int:
     for r in rows:
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()
                if not isinstance(v, list) or k in ("ci95", "demo_turns", "rollout_turns")})
+    print(f"json: {a.json}\nplot: {a.plot}")
+    return 0
+
+
+def _study_data(a: argparse.Namespace) -> int:
+    import shlex
+
+    from . import safety, viz
+    from .config import get_preset, with_overrides
+    from .data_study import data_study
+    with_overrides(get_preset(a.config), a.set or [])   # a bad preset or override fails here, before work
+    json_out = safety.Output(a.json, "study", a.overwrite)
+    plot_out = safety.Output(a.plot, "plot", a.overwrite)
+    safety.ready(json_out, plot_out)
+    out = data_study(a.config, a.demos, a.noise, a.seeds, episodes=a.episodes, work=a.work,
+                     seed_start=a.seed, overrides=a.set or [])
+    out = {"study": "data", "command": "python -m dp_lab " + shlex.join(sys.argv[1:]), **out}
+    safety.write_json(json_out, out)
+    safety.save_figure(plot_out, viz.plot_data_study([out]), dpi=120, bbox_inches="tight")
+    for c in out["cells"]:
+        print(f"N={c['n_demos']:>3} noise={c['action_noise']:g}: {c['successes']}/{c['episodes']} "
+              f"= {c['success_rate']:.0%} (95% CI {c['ci95'][0]:.0%}-{c['ci95'][1]:.0%}), "
+              f"train {c['train_minutes']} min")
     print(f"json: {a.json}\nplot: {a.plot}")
     return 0
 
@@ -322,14 +350,27 @@ def build_parser() -> argparse.ArgumentParser:
     _overwrite(c)
     c.set_defaults(func=cmd_export)
 
-    c = _add(sub, "study", "the studies of notebook 04: T_a, DDIM steps, multimodality (JSON and a plot)",
+    c = _add(sub, "study", "studies: T_a, DDIM steps, multimodality (notebook 04); demos and noise (03)",
              "horizon: success and smoothness against T_a; steps: success and latency against DDIM steps; "
-             "modes: sampled chunks at a start where the demos disagree, next to an MSE-regression baseline. "
-             "Episodes use the study seeds (from 2,000,000), apart from training and evaluation seeds.")
-    c.add_argument("which", choices=["horizon", "steps", "modes"])
-    c.add_argument("--checkpoint", required=True)
+             "modes: sampled chunks at a start where the demos disagree, next to an MSE-regression baseline; "
+             "data: train --config on the first N demos for each --demos, --noise and --seeds, and evaluate "
+             "each policy on the evaluation seeds (dp_lab.data_study). horizon, steps and modes use the study "
+             "seeds (from 2,000,000), apart from training and evaluation seeds.")
+    c.add_argument("which", choices=["horizon", "steps", "modes", "data"])
+    c.add_argument("--checkpoint", default=None, help="horizon, steps, modes: the policy studied")
     c.add_argument("--episodes", type=_int(1, 100_000), default=20, help="episodes per setting")
-    c.add_argument("--seed", type=SEED, default=2_000_000, help="first episode seed")
+    c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the study seeds "
+                   "from 2,000,000; data: the "
+                   "evaluation seeds, from 1,000,000)")
+    c.add_argument("--config", default="lift_lowdim", help="data: the preset trained in every cell")
+    c.add_argument("--demos", type=_int(1, 100_000), nargs="+", default=[5, 10, 25, 50, 100],
+                   help="data: numbers of demos")
+    c.add_argument("--noise", type=_float(0, 1), nargs="+", default=[0.0, 0.2],
+                   help="data: DART-style action noise (std in normalised action units) of the recorded demos")
+    c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data: training seeds per cell")
+    c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="data: config overrides for every cell")
+    c.add_argument("--work", default="outputs/data_study", help="data: where the demos, buffers and runs go "
+                   "(a rerun reads back the cells that finished)")
     c.add_argument("--values", type=_int(1, 100_000), nargs="*", default=None,
                    help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
     c.add_argument("--dataset", default=None, help="modes: the dataset the regression baseline trains on")

@@ -225,10 +225,12 @@ class DataConfig:
     # demos with two 84 px cameras: 252 MiB). Larger datasets are read lazily from the zarr, frame by
     # frame. 0 always reads lazily. The results are the same.
     image_cache_mib: int = 2048
+    max_episodes: int = 0        # train (and validate) on the buffer's first N episodes only; 0 = all
 
     def __post_init__(self):
         _check_types(self)
-        _at_most(self, {"num_workers": 64, "image_cache_mib": 1 << 20})
+        _at_most(self, {"num_workers": 64, "image_cache_mib": 1 << 20, "max_episodes": 10_000_000})
+        _require(self.max_episodes >= 0, "DataConfig.max_episodes", "must be >= 0 (0 = all episodes)")
         _require(0 <= self.val_ratio < 1, "DataConfig.val_ratio", "must be in [0, 1)")
         _require(self.num_workers >= 0, "DataConfig.num_workers", "must be >= 0")
         _require(self.image_cache_mib >= 0, "DataConfig.image_cache_mib", "must be >= 0")

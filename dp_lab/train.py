@@ -70,14 +70,19 @@ __all__ += ["open_replay_buffer", "images_in_memory", "train", "prepare_run"]
 
 
 def split_ids(buf, cfg) -> tuple[list[int], list[int]]:
-    """(train, val) episode ids of ``buf``: its own ``val_episodes`` if it has them, else a seeded split."""
+    """(train, val) episode ids of ``buf``: its own ``val_episodes`` if it has them, else a seeded split.
+
+    With ``cfg.data.max_episodes = N`` only the first N episodes take part (demo s is seed s, so these
+    are the same demos whatever N is, and a larger N adds demos to a smaller one's).
+    """
     from .data.sampler import split_episodes
 
-    val_ids = list(buf.attrs.get("val_episodes", []))
+    n = buf.n_episodes if not cfg.data.max_episodes else min(cfg.data.max_episodes, buf.n_episodes)
+    val_ids = [int(i) for i in buf.attrs.get("val_episodes", []) if int(i) < n]
     if not val_ids:
-        val_ids = list(split_episodes(buf.n_episodes, cfg.data.val_ratio, seed=cfg.train.seed)[1])
+        val_ids = list(split_episodes(n, cfg.data.val_ratio, seed=cfg.train.seed)[1])
     held_out = set(val_ids)
-    train_ids = [i for i in range(buf.n_episodes) if i not in held_out]
+    train_ids = [i for i in range(n) if i not in held_out]
     if not train_ids:
         raise ValueError(f"dataset {buf.path}: no training episodes left after holding out {val_ids}")
     return train_ids, val_ids
@@ -271,7 +276,8 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     # -- model, optimiser, EMA ---------------------------------------------------------------
     policy = DiffusionPolicy(cfg, shapes)
     policy.fit_normalizers(episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, train_ids))
-    episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, val_ids)   # checked too, though not fitted on
+    if val_ids:   # checked too, though not fitted on
+        episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, val_ids)
     policy.to(device)
     opt = make_optimizer(policy.parameters(), tc)
     sched = make_lr_schedule(opt, tc.warmup_steps, tc.num_steps)

@@ -255,3 +255,39 @@ def plot_workspace(ws: dict, cube_range: float = 0.03, down_deg: float = 15.0, a
     axes[0].legend(fontsize=7, loc="upper left")
     plt.colorbar(sc, ax=axes, label="Jacobian condition number", shrink=0.8)
     return axes
+
+
+def plot_data_study(results: list[dict], ax=None):
+    """The data study (:mod:`dp_lab.data_study`): success against the number of demos.
+
+    ``results``: one or more study results (e.g. the low-dim and the image policy), each with
+    ``cells`` [{n_demos, action_noise, success_rate, ci95, seed_rates}]. One line per (config, noise),
+    with the pooled 95% Wilson interval; each training seed's rate is a small dot. Returns the figure.
+    """
+    import matplotlib.pyplot as plt
+
+    ax = ax or plt.subplots(figsize=(6.5, 3.4))[1]
+    styles = {0.0: "--", 0.2: "-"}
+    for k, res in enumerate(results):
+        for noise in sorted({c["action_noise"] for c in res["cells"]}):
+            cells = [c for c in res["cells"] if c["action_noise"] == noise]
+            x = np.array([c["n_demos"] for c in cells], dtype=float)
+            p = np.array([c["success_rate"] for c in cells])
+            err = [p - np.array([c["ci95"][0] for c in cells]), np.array([c["ci95"][1] for c in cells]) - p]
+            line = ax.errorbar(x * (1 + 0.03 * k), p, yerr=err, fmt="o" + styles.get(noise, ":"), capsize=3,
+                               color=f"C{k}", alpha=1.0 if noise else 0.7,
+                               label=f"{res['config']}, action noise {noise:g}")
+            for xi, c in zip(x, cells):
+                ax.plot([xi * (1 + 0.03 * k)] * len(c["seed_rates"]), c["seed_rates"], ".", ms=3,
+                        color=line[0].get_color())
+    ax.set_xscale("log")
+    ticks = sorted({c["n_demos"] for r in results for c in r["cells"]})
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_xlabel("demos trained on")
+    ax.set_ylabel("success on unseen seeds")
+    n = results[0]["episodes"]
+    ax.set_title(f"Lift: success against data ({n} evaluation episodes per seed, 95% CI)", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.figure.tight_layout()
+    return ax.figure

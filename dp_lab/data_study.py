@@ -1,0 +1,156 @@
+"""How many demos does Lift need, and does DART-style action noise matter? (notebooks 02 and 03)
+
+The summer report trained on 6 demos and got a policy that "was not useful". This study answers the
+question it could not: it trains the same recipe on the first N demos of one recorded set, for each
+N, action noise and training seed, and evaluates every policy on the same unseen seeds::
+
+    python -m dp_lab study data --config lift_lowdim --demos 5 10 25 50 100 --noise 0 0.2 \\
+        --seeds 0 1 --episodes 50 --work outputs/data_study --out data/studies/lift_data_lowdim.json
+
+The data. For each action noise, :func:`prepare_data` records ``max(demos)`` scripted demos (demo s
+is episode seed s, so the first N demos of the set are the same N demos whatever the largest N), with
+the executed action noised and the expert's clean action recorded (``record_demos(action_noise=)``),
+and renders the observations the config needs. Training on N demos uses ``data.max_episodes = N``
+and ``data.val_ratio = 0``: every one of the N demos is trained on.
+
+Seeds. Evaluation uses the evaluation seeds (1,000,000 up), which no demo and no choice touched:
+the study picks nothing, it measures.
+
+Resuming. Each cell is one ``train`` run folder in ``work`` with its evaluation ``eval.json`` beside
+it; a cell whose evaluation exists is read back, not redone, so a killed study goes on where it
+stopped. The results JSON and its plot are written at the end.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Sequence
+
+__all__ = ["prepare_data", "data_study", "cell_name", "summarise"]
+
+
+def cell_name(config: str, n_demos: int, noise: float, seed: int) -> str:
+    return f"{config}_n{n_demos}_noise{noise:g}_seed{seed}"
+
+
+def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str], size: int = 84,
+                 task: str = "Lift", fast: bool = False) -> Path:
+    """Record, convert, render and buffer ``n_demos`` demos with ``noise`` under ``work``; the zarr path.
+
+    One folder per noise and cameras (``work/noise<σ>/``, ``work/noise<σ>_<camera>..._<size>px/``): the
+    demos are the same in both (seeded expert, seeded noise), rendered for each. A finished buffer with at least ``n_demos`` episodes
+    and the ``cameras`` is reused; otherwise the folder's files (dp_lab's own) are made again.
+    """
+    from .data import robosuite_io as rio
+    from .data.replay_buffer import ReplayBuffer
+
+    folder = Path(work) / (f"noise{noise:g}" + "".join(f"_{c}" for c in cameras) + (f"_{size}px" if cameras else ""))
+    zarr_path = folder / "buffer.zarr"
+    keys = [f"{c}_image" for c in cameras]
+    if zarr_path.exists():
+        try:
+            buf = ReplayBuffer.open(zarr_path)
+            if buf.n_episodes >= n_demos and all(k in buf.keys() for k in keys):
+                return zarr_path
+        except Exception:  # noqa: BLE001 - an unfinished buffer is made again below
+            pass
+    folder.mkdir(parents=True, exist_ok=True)
+    demo = rio.record_demos(task, n_demos, folder / "demo.hdf5", seed_start=0, action_noise=noise,
+                            overwrite=True)["path"]
+    rio.convert(demo, val_ratio=0.0)
+    obs = rio.states_to_obs(demo, "obs.hdf5", camera_names=tuple(cameras), camera_height=size,
+                            camera_width=size, exclude_next_obs=True, overwrite=True)
+    rio.hdf5_to_zarr(obs, zarr_path, overwrite=True)
+    return zarr_path
+
+
+def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed: int, episodes: int,
+          seed_start: int, progress: bool) -> dict:
+    """Train (or resume) one cell and evaluate it; the row, read back if it was done before."""
+    import json
+
+    from .config import with_overrides
+    from .evaluate import evaluate_checkpoint
+    from .train import train
+
+    eval_path = run_dir / "eval.json"
+    cfg = with_overrides(cfg, [f"data.max_episodes={n_demos}", "data.val_ratio=0.0", f"train.seed={seed}"])
+    if eval_path.exists():
+        row = json.loads(eval_path.read_text())
+        if (row.get("episodes"), row.get("seed_start"), row.get("train_config")) == (episodes, seed_start,
+                                                                                    cfg.to_dict()):
+            return row
+    run = train(cfg, zarr_path, run_dir, resume=True, progress=progress)
+    t0 = time.perf_counter()
+    res = evaluate_checkpoint(run_dir / "checkpoint.pt", episodes=episodes, seed=seed_start, progress=progress,
+                              overwrite=True)
+    row = {"config": cfg.name, "n_demos": n_demos, "action_noise": noise, "train_seed": seed,
+           "episodes": episodes, "seed_start": seed_start, "successes": res["successes"],
+           "success_rate": res["success_rate"], "ci95": res["ci95"], "mean_steps": res["mean_steps"],
+           "train_steps": cfg.train.num_steps, "train_seconds": run["train_seconds"],
+           "eval_seconds": time.perf_counter() - t0, "machine": res["machine"],
+           "per_episode": res["per_episode"], "train_config": cfg.to_dict()}
+    from . import safety
+    safety.write_json(safety.Output(eval_path, "eval", overwrite=True), row)
+    return row
+
+
+def data_study(config: str = "lift_lowdim", demos: Sequence[int] = (5, 10, 25, 50, 100),
+               noises: Sequence[float] = (0.0, 0.2), seeds: Sequence[int] = (0,), episodes: int = 50,
+               work: str | Path = "outputs/data_study", seed_start: int | None = None,
+               overrides: Sequence[str] = (), progress: bool = True) -> dict:
+    """Success over unseen seeds for each (N demos, action noise, training seed); JSON-ready.
+
+    Returns {"config", "demos", "noises", "seeds", "episodes", "seed_start", "rows": [...],
+    "cells": [...]}: one row per run (success with its 95% Wilson interval, training and evaluation
+    seconds) and one cell per (N, noise) pooling its seeds' episodes (the pooled interval counts
+    every episode, so it says how sure the mean is, not how much seeds differ; the per-seed rates
+    are listed beside it).
+    """
+    from .config import get_preset, with_overrides
+    from .sim.envs import EVAL_SEEDS_START
+    from .sim.rollout import camera_names_for
+
+    cfg = with_overrides(get_preset(config), list(overrides))
+    seed_start = EVAL_SEEDS_START if seed_start is None else int(seed_start)
+    demos = sorted(int(n) for n in demos)
+    if not demos or demos[0] < 1:
+        raise ValueError(f"data_study: demos must be positive counts, got {demos}")
+    work = Path(work)
+    cams = camera_names_for(cfg.obs.keys)
+    rows = []
+    for noise in noises:
+        zarr_path = prepare_data(work, float(noise), demos[-1], cams, task=cfg.data.task)
+        for n in demos:
+            for seed in seeds:
+                run_dir = work / "runs" / cell_name(config, n, float(noise), int(seed))
+                rows.append(_cell(cfg, zarr_path, run_dir, n, float(noise), int(seed), episodes, seed_start,
+                                  progress))
+                r = rows[-1]
+                print(f"[data study] {config} N={n} noise={noise:g} seed={seed}: {r['successes']}/{episodes} "
+                      f"(train {r['train_seconds'] / 60:.1f} min)", flush=True)
+    return summarise({"config": config, "demos": demos, "noises": [float(x) for x in noises],
+                      "seeds": [int(s) for s in seeds], "episodes": episodes, "seed_start": seed_start,
+                      "overrides": list(overrides), "rows": rows})
+
+
+def summarise(result: dict) -> dict:
+    """Add ``cells``: per (n_demos, action_noise), the seeds' rates and the pooled Wilson interval."""
+    from .sim.rollout import wilson_interval
+
+    cells = {}
+    for r in result["rows"]:
+        c = cells.setdefault((r["n_demos"], r["action_noise"]), {"n_demos": r["n_demos"],
+                                                                 "action_noise": r["action_noise"],
+                                                                 "seed_rates": [], "successes": 0, "episodes": 0,
+                                                                 "train_minutes": []})
+        c["seed_rates"].append(r["success_rate"])
+        c["successes"] += r["successes"]
+        c["episodes"] += r["episodes"]
+        c["train_minutes"].append(round(r["train_seconds"] / 60, 2))
+    for c in cells.values():
+        c["success_rate"] = c["successes"] / c["episodes"]
+        c["ci95"] = list(wilson_interval(c["successes"], c["episodes"]))
+    result["cells"] = sorted(cells.values(), key=lambda c: (c["action_noise"], c["n_demos"]))
+    return result
