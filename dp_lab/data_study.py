@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["prepare_data", "data_study", "cell_name", "summarise"]
+__all__ = ["prepare_data", "fitting_batch", "data_study", "cell_name", "summarise"]
 
 
 def cell_name(config: str, n_demos: int, noise: float, seed: int) -> str:
@@ -65,6 +65,25 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
     return zarr_path
 
 
+def fitting_batch(zarr_path: Path, cfg, n_demos: int) -> int:
+    """The preset's batch size, or the largest power of two that ``n_demos`` demos have windows for.
+
+    Five Lift demos hold about 245 training windows, fewer than the presets' batch of 256; those
+    cells train on batches of 128 (the same number of steps, so each window is seen as often).
+    """
+    from .data.replay_buffer import ReplayBuffer
+    from .data.sampler import SequenceSampler
+
+    buf = ReplayBuffer.open(zarr_path)
+    hc = cfg.horizon
+    n = len(SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps,
+                            episode_ids=list(range(min(n_demos, buf.n_episodes))), keys=["action"], obs_keys=[]))
+    batch = cfg.train.batch_size
+    while batch > n and batch > 1:
+        batch //= 2
+    return batch
+
+
 def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed: int, episodes: int,
           seed_start: int, progress: bool) -> dict:
     """Train (or resume) one cell and evaluate it; the row, read back if it was done before."""
@@ -75,7 +94,9 @@ def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed:
     from .train import train
 
     eval_path = run_dir / "eval.json"
-    cfg = with_overrides(cfg, [f"data.max_episodes={n_demos}", "data.val_ratio=0.0", f"train.seed={seed}"])
+    batch = fitting_batch(zarr_path, cfg, n_demos)
+    cfg = with_overrides(cfg, [f"data.max_episodes={n_demos}", "data.val_ratio=0.0", f"train.seed={seed}",
+                               f"train.batch_size={batch}"])
     if eval_path.exists():
         row = json.loads(eval_path.read_text())
         if (row.get("episodes"), row.get("seed_start"), row.get("train_config")) == (episodes, seed_start,
@@ -88,7 +109,7 @@ def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed:
     row = {"config": cfg.name, "n_demos": n_demos, "action_noise": noise, "train_seed": seed,
            "episodes": episodes, "seed_start": seed_start, "successes": res["successes"],
            "success_rate": res["success_rate"], "ci95": res["ci95"], "mean_steps": res["mean_steps"],
-           "train_steps": cfg.train.num_steps, "train_seconds": run["train_seconds"],
+           "train_steps": cfg.train.num_steps, "batch_size": cfg.train.batch_size, "train_seconds": run["train_seconds"],
            "eval_seconds": time.perf_counter() - t0, "machine": res["machine"],
            "per_episode": res["per_episode"], "train_config": cfg.to_dict()}
     from . import safety
