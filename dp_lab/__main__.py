@@ -146,7 +146,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
     res = evaluate_checkpoint(a.checkpoint, episodes=a.episodes, seed=a.seed, video=a.video, json_path=a.json,
                               video_episodes=a.video_episodes, sampler=a.sampler,
                               num_inference_steps=a.inference_steps, n_action_steps=a.action_steps,
-                              max_steps=a.max_steps, overwrite=a.overwrite)
+                              max_steps=a.max_steps, overwrite=a.overwrite, video_size=a.video_size)
     lo, hi = res["ci95"]
     print(f"success {res['successes']}/{res['episodes']} = {res['success_rate']:.0%} (95% CI {lo:.0%}-{hi:.0%}), "
           f"mean length {res['mean_steps']:.0f} steps, {res['episodes_per_minute']:.1f} episodes/min")
@@ -333,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "disjoint from training demos)")
     c.add_argument("--video", default=None, help="write an mp4 grid of the first episodes here")
     c.add_argument("--video-episodes", type=_int(0, 100), default=4)
+    c.add_argument("--video-size", type=_int(16, 1024), default=None, help="video frame size in px (default 256)")
     c.add_argument("--json", default=None, help="write the results here")
     c.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="default: the checkpoint's config")
     c.add_argument("--inference-steps", type=_int(1, 100_000), default=None)

@@ -218,7 +218,7 @@ class ObsConfig:
 class DataConfig:
     task: str = "Lift"           # robosuite task the data and evaluation use
     robot: str = "Panda"         # robosuite robot the data and evaluation use
-    val_ratio: float = 0.1       # share of episodes held out for val_loss (when the dataset has no mask)
+    val_ratio: float = 0.1       # share of episodes held out for val_loss (the dataset's mask if it has one; 0: none)
     num_workers: int = 0         # DataLoader worker processes (spawned; zarr does not survive fork)
     # Training loads the image keys into RAM when their raw size, times one copy per process (each
     # torchrun rank on this machine and each DataLoader worker), is at most this many MiB (Lift's 100

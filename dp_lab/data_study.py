@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["prepare_data", "fitting_batch", "data_study", "cell_name", "summarise"]
+__all__ = ["prepare_data", "cell_config", "fitting_batch", "data_study", "cell_name", "summarise"]
 
 
 def cell_name(config: str, n_demos: int, noise: float, seed: int) -> str:
@@ -65,16 +65,23 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
     return zarr_path
 
 
-def fitting_batch(zarr_path: Path, cfg, n_demos: int) -> int:
-    """The preset's batch size, or the largest power of two that ``n_demos`` demos have windows for.
+def cell_config(cfg, buf, n_demos: int, seed: int = 0):
+    """``cfg`` trained on the first ``n_demos`` episodes of ``buf`` (all of them: no validation split).
 
-    Five Lift demos hold about 245 training windows, fewer than the presets' batch of 256; those
-    cells train on batches of 128 (the same number of steps, so each window is seen as often).
+    The batch is the preset's, or the largest power of two the demos have windows for: five Lift
+    demos hold about 245 training windows, fewer than the presets' batch of 256, so that cell trains
+    on batches of 128 (for the same number of steps).
     """
-    from .data.replay_buffer import ReplayBuffer
+    from .config import with_overrides
+
+    return with_overrides(cfg, [f"data.max_episodes={n_demos}", "data.val_ratio=0.0", f"train.seed={seed}",
+                                f"train.batch_size={fitting_batch(buf, cfg, n_demos)}"])
+
+
+def fitting_batch(buf, cfg, n_demos: int) -> int:
+    """The largest power-of-two fraction of ``cfg``'s batch that ``n_demos`` episodes of ``buf`` fill."""
     from .data.sampler import SequenceSampler
 
-    buf = ReplayBuffer.open(zarr_path)
     hc = cfg.horizon
     n = len(SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps,
                             episode_ids=list(range(min(n_demos, buf.n_episodes))), keys=["action"], obs_keys=[]))
@@ -85,29 +92,30 @@ def fitting_batch(zarr_path: Path, cfg, n_demos: int) -> int:
 
 
 def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed: int, episodes: int,
-          seed_start: int, progress: bool) -> dict:
+          seed_start: int, progress: bool, max_steps: int | None = None) -> dict:
     """Train (or resume) one cell and evaluate it; the row, read back if it was done before."""
     import json
 
-    from .config import with_overrides
     from .evaluate import evaluate_checkpoint
+    from .safety.marks import MARK
     from .train import train
 
+    from .data.replay_buffer import ReplayBuffer
+
     eval_path = run_dir / "eval.json"
-    batch = fitting_batch(zarr_path, cfg, n_demos)
-    cfg = with_overrides(cfg, [f"data.max_episodes={n_demos}", "data.val_ratio=0.0", f"train.seed={seed}",
-                               f"train.batch_size={batch}"])
+    cfg = cell_config(cfg, ReplayBuffer.open(zarr_path), n_demos, seed)
     if eval_path.exists():
         row = json.loads(eval_path.read_text())
-        if (row.get("episodes"), row.get("seed_start"), row.get("train_config")) == (episodes, seed_start,
-                                                                                    cfg.to_dict()):
+        row.pop(MARK, None)
+        if (row.get("episodes"), row.get("seed_start"), row.get("max_steps"), row.get("train_config")) == (
+                episodes, seed_start, max_steps, cfg.to_dict()):
             return row
     run = train(cfg, zarr_path, run_dir, resume=True, progress=progress)
     t0 = time.perf_counter()
     res = evaluate_checkpoint(run_dir / "checkpoint.pt", episodes=episodes, seed=seed_start, progress=progress,
-                              overwrite=True)
+                              max_steps=max_steps, overwrite=True)
     row = {"config": cfg.name, "n_demos": n_demos, "action_noise": noise, "train_seed": seed,
-           "episodes": episodes, "seed_start": seed_start, "successes": res["successes"],
+           "episodes": episodes, "seed_start": seed_start, "max_steps": max_steps, "successes": res["successes"],
            "success_rate": res["success_rate"], "ci95": res["ci95"], "mean_steps": res["mean_steps"],
            "train_steps": cfg.train.num_steps, "batch_size": cfg.train.batch_size, "train_seconds": run["train_seconds"],
            "eval_seconds": time.perf_counter() - t0, "machine": res["machine"],
@@ -120,7 +128,7 @@ def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed:
 def data_study(config: str = "lift_lowdim", demos: Sequence[int] = (5, 10, 25, 50, 100),
                noises: Sequence[float] = (0.0, 0.2), seeds: Sequence[int] = (0,), episodes: int = 50,
                work: str | Path = "outputs/data_study", seed_start: int | None = None,
-               overrides: Sequence[str] = (), progress: bool = True) -> dict:
+               overrides: Sequence[str] = (), max_steps: int | None = None, progress: bool = True) -> dict:
     """Success over unseen seeds for each (N demos, action noise, training seed); JSON-ready.
 
     Returns {"config", "demos", "noises", "seeds", "episodes", "seed_start", "rows": [...],
@@ -147,7 +155,7 @@ def data_study(config: str = "lift_lowdim", demos: Sequence[int] = (5, 10, 25, 5
             for seed in seeds:
                 run_dir = work / "runs" / cell_name(config, n, float(noise), int(seed))
                 rows.append(_cell(cfg, zarr_path, run_dir, n, float(noise), int(seed), episodes, seed_start,
-                                  progress))
+                                  progress, max_steps))
                 r = rows[-1]
                 print(f"[data study] {config} N={n} noise={noise:g} seed={seed}: {r['successes']}/{episodes} "
                       f"(train {r['train_seconds'] / 60:.1f} min)", flush=True)

@@ -70,14 +70,18 @@ __all__ += ["open_replay_buffer", "images_in_memory", "train", "prepare_run"]
 
 
 def split_ids(buf, cfg) -> tuple[list[int], list[int]]:
-    """(train, val) episode ids of ``buf``: its own ``val_episodes`` if it has them, else a seeded split.
+    """(train, val) episode ids of ``buf``.
 
-    With ``cfg.data.max_episodes = N`` only the first N episodes take part (demo s is seed s, so these
-    are the same demos whatever N is, and a larger N adds demos to a smaller one's).
+    ``cfg.data.val_ratio = 0`` holds out nothing. Otherwise the buffer's own ``val_episodes`` (from
+    the hdf5's mask) are held out if it has them, else a seeded split. With ``cfg.data.max_episodes
+    = N`` only the first N episodes take part (demo s is seed s, so these are the same demos whatever
+    N is, and a larger N adds demos to a smaller one's).
     """
     from .data.sampler import split_episodes
 
     n = buf.n_episodes if not cfg.data.max_episodes else min(cfg.data.max_episodes, buf.n_episodes)
+    if cfg.data.val_ratio == 0:
+        return list(range(n)), []
     val_ids = [int(i) for i in buf.attrs.get("val_episodes", []) if int(i) < n]
     if not val_ids:
         val_ids = list(split_episodes(n, cfg.data.val_ratio, seed=cfg.train.seed)[1])

@@ -1,0 +1,101 @@
+"""The course's exercises: what each one tells the learner they will see, checked by a test.
+
+Every notebook ends with exercises that change one thing and ask for a prediction. Each states its
+outcome as a range (:data:`EXERCISES`), the notebook's markdown prints that range (``stated(id)``),
+and the solutions notebooks (``notebooks/solutions/``) run each exercise and end with
+``check(id, value)``, which fails loudly when the outcome falls outside the range. The tests run the
+solutions in fast mode (``DP_LAB_FAST=1``), so a range is only stated for an outcome that holds there
+too: a solution either runs at full size because it is cheap, or measures what fast mode does not
+change. A course that tells learners what they will see must be right about it.
+
+Usage, in a solutions notebook::
+
+    from dp_lab import exercises
+    exercises.check("01.2", share_of_minority_mode)   # prints the exercise and the verdict
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["Exercise", "EXERCISES", "register", "stated", "check"]
+
+
+@dataclass(frozen=True)
+class Exercise:
+    id: str              # "<notebook>.<n>", e.g. "01.2"
+    measure: str         # what the solution measures, as the learner reads it
+    lo: float            # the stated range, inclusive
+    hi: float
+    unit: str = ""       # printed after the numbers ("", "%", "cm", "x", ...)
+
+    def __post_init__(self):
+        if not (math.isfinite(self.lo) and math.isfinite(self.hi) and self.lo <= self.hi):
+            raise ValueError(f"exercise {self.id}: the range [{self.lo}, {self.hi}] is not a range")
+
+
+EXERCISES: dict[str, Exercise] = {}
+
+
+def register(*items: Exercise) -> None:
+    for e in items:
+        if e.id in EXERCISES:
+            raise ValueError(f"exercise {e.id} is registered twice")
+        EXERCISES[e.id] = e
+
+
+def _num(v: float, unit: str) -> str:
+    text = f"{v:g}"
+    return text + ("" if not unit else unit if unit in ("%", "x") else f" {unit}")
+
+
+def stated(id: str) -> str:
+    """The range as the notebook states it, e.g. ``"between 0.1 and 0.35"``."""
+    e = EXERCISES[id]
+    return f"between {_num(e.lo, e.unit)} and {_num(e.hi, e.unit)}"
+
+
+def check(id: str, value: float) -> float:
+    """Assert that ``value`` (the solution's outcome) is in exercise ``id``'s stated range; print it."""
+    if id not in EXERCISES:
+        raise KeyError(f"no exercise {id!r}; known: {sorted(EXERCISES)}")
+    e = EXERCISES[id]
+    value = float(value)
+    ok = math.isfinite(value) and e.lo <= value <= e.hi
+    print(f"exercise {id}: {e.measure} = {_num(round(value, 4), e.unit)}; stated {stated(id)}: "
+          f"{'as stated' if ok else 'OUTSIDE THE STATED RANGE'}")
+    if not ok:
+        raise AssertionError(f"exercise {id}: {e.measure} = {value:g} is outside the stated range "
+                             f"[{e.lo:g}, {e.hi:g}]; the notebook tells learners otherwise")
+    return value
+
+
+# The table, one block per notebook. Each range was measured by its solution (full size and fast
+# mode where they differ), then widened to what a learner's own run could show.
+# -- 01: the multimodal toy --
+register(
+)
+# -- 02: the dataset --
+register(
+    Exercise("02.1", "RAM of the loaded float32 frames at 96 px over 84 px", 1.25, 1.35, "x"),
+    Exercise("02.2", "training windows per recorded step (T_o 2, T_p 16, T_a 8)", 0.78, 0.92),
+    Exercise("02.3", "training windows per recorded step with T_a = 1", 0.6, 0.8),
+)
+# -- 03: training on Lift --
+register(
+)
+# -- 04: evaluating Stack --
+register(
+    Exercise("04.1", "action change per step with 1 DDIM step (10 steps give about 0.18)", 1.5, 2.4),
+    Exercise("04.2", "ms per action chunk with 10 DDIM steps over 1 step", 4, 12, "x"),
+    Exercise("04.3", "action change per step with T_a = 1 over T_a = 8", 1.2, 2.5, "x"),
+    Exercise("04.4", "share of 200 chunks sampled at the ambiguous start that turn the hand left", 25, 55, "%"),
+)
+# -- 05: the myCobot --
+register(
+    Exercise("05.1", "distance one key press moves the grip site, pos_step = 0.5", 0.4, 0.9, "cm"),
+    Exercise("05.2", "myCobot episodes lifted through a keyboard with pos_step = 0.5", 0, 20, "%"),
+    Exercise("05.3", "farthest the grip site gets from the base, horizontally", 30, 40, "cm"),
+    Exercise("05.4", "share of configurations with the gripper within 30 deg of pointing down", 2, 5, "%"),
+)
