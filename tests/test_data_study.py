@@ -106,14 +106,13 @@ def test_memory_loading_every_frame_costs_what_it_holds_and_streaming_does_not()
     assert sum(a.nbytes for a in held.values()) == steps * memory.bytes_per_step(84)
     assert memory.bytes_per_step(96) == 221_184 and memory.bytes_per_step(96, dtype_bytes=1) == 55_296
 
-    base = memory.peak_rss_mib("baseline", SAMPLE / "image.hdf5", CAMS)
     load = memory.peak_rss_mib("load", SAMPLE / "image.hdf5", CAMS)
     assert load["result"] == steps * memory.bytes_per_step(84)
-    # the loaded frames (45 MiB) are in the peak, above a process that imported the same modules
-    assert load["peak_mib"] - base["peak_mib"] > load["result"] / 2**20
+    # the loaded frames (45 MiB) are in the peak, counted from after the imports
+    assert load["extra_mib"] > load["result"] / 2**20 and load["peak_mib"] > load["start_mib"]
     stream = memory.peak_rss_mib("stream", SAMPLE / "image.zarr", CAMS)
-    assert stream["result"] == 640
+    assert stream["result"] == 640 and stream["extra_mib"] < load["extra_mib"]
     with pytest.raises(ValueError, match="how must be"):
-        memory.peak_rss_mib("all", SAMPLE / "image.hdf5", CAMS)
+        memory.peak_rss_mib("baseline", SAMPLE / "image.hdf5", CAMS)
     with pytest.raises(FileNotFoundError):
         memory.peak_rss_mib("load", SAMPLE / "missing.hdf5", CAMS)

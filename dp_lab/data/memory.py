@@ -6,8 +6,7 @@ array, moved to channels-first and kept as float32. A larger dataset then did no
 buffer streams instead: a batch reads only its windows' frames from the chunked, compressed zarr.
 
 Each way is measured in a fresh Python process (:func:`peak_rss_mib`), so one measurement's
-allocations cannot flatter or spoil the other's, and against a baseline process that imports the
-same modules and loads nothing. :func:`bytes_per_step` turns the measured cost per step into the
+allocations cannot flatter or spoil the other's, and from the moment its imports are done. :func:`bytes_per_step` turns the measured cost per step into the
 paper arithmetic for datasets too large to try.
 """
 
@@ -62,38 +61,50 @@ def stream_windows(zarr_path: str | os.PathLike, image_keys: Sequence[str], n_ba
 
 
 _CHILD = """
-import json, resource, sys, time
-from dp_lab.data import memory, replay_buffer, robosuite_io, sampler   # every process imports the same
+import json, sys, time
+from dp_lab.data import memory, replay_buffer, robosuite_io, sampler   # imported before the measurement starts
+
+def status_kib(field):
+    with open("/proc/self/status") as f:
+        return int(next(line for line in f if line.startswith(field + ":")).split()[1])
+
 how, path, keys = sys.argv[1], sys.argv[2], sys.argv[3].split(",")
+with open("/proc/self/clear_refs", "w") as f:   # resets the peak (VmHWM) to the memory in use now
+    f.write("5")
+start = status_kib("VmRSS")
 t0 = time.perf_counter()
 if how == "load":
     held = memory.load_all_frames(path, keys)
-    nbytes = sum(a.nbytes for a in held.values())
-elif how == "stream":
-    nbytes = memory.stream_windows(path, keys)
+    result = sum(a.nbytes for a in held.values())
 else:
-    nbytes = 0
-print(json.dumps({"peak_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "seconds": time.perf_counter() - t0,
-                  "result": nbytes}))
+    result = memory.stream_windows(path, keys)
+print(json.dumps({"start_kib": start, "peak_kib": status_kib("VmHWM"), "seconds": time.perf_counter() - t0,
+                  "result": result}))
 """
 
 
 def peak_rss_mib(how: str, path: str | os.PathLike, image_keys: Sequence[str]) -> dict:
-    """Peak resident memory of a fresh process doing ``how`` ("load", "stream" or "baseline").
+    """Peak resident memory of a fresh process that loads ("load") or streams ("stream") ``path``.
 
-    Returns {"peak_mib", "seconds", "result"}; ``result`` is the bytes held ("load") or the windows
-    read ("stream"). Linux reports ru_maxrss in KiB.
+    The process imports everything first, then resets Linux's peak-memory mark (``/proc/self/clear_refs``),
+    so the peak counts the data, not the imports. Returns {"start_mib" (in use after the imports),
+    "peak_mib", "extra_mib" (peak - start), "seconds", "result"}; ``result`` is the bytes held
+    ("load") or the windows read ("stream"). Needs Linux's /proc (Colab and this course's machines).
     """
-    if how not in ("load", "stream", "baseline"):
-        raise ValueError(f"peak_rss_mib: how must be 'load', 'stream' or 'baseline', got {how!r}")
+    if how not in ("load", "stream"):
+        raise ValueError(f"peak_rss_mib: how must be 'load' or 'stream', got {how!r}")
     if not Path(path).exists():
         raise FileNotFoundError(f"peak_rss_mib: {path} does not exist")
+    if not Path("/proc/self/clear_refs").exists():
+        raise OSError("peak_rss_mib needs Linux's /proc/self/clear_refs to measure a peak")
     proc = subprocess.run([sys.executable, "-c", _CHILD, how, str(path), ",".join(image_keys)],
                           capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     if proc.returncode:
         raise RuntimeError(f"peak_rss_mib({how}) failed: {proc.stderr.strip()[-400:]}")
     row = json.loads(proc.stdout.strip().splitlines()[-1])
-    return {"peak_mib": row["peak_kib"] / 1024, "seconds": row["seconds"], "result": row["result"]}
+    start, peak = row["start_kib"] / 1024, row["peak_kib"] / 1024
+    return {"start_mib": start, "peak_mib": peak, "extra_mib": peak - start, "seconds": row["seconds"],
+            "result": row["result"]}
 
 
 def bytes_per_step(size: int, cameras: int = 2, dtype_bytes: int = 4) -> int:
