@@ -51,9 +51,9 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
     if zarr_path.exists():
         try:
             buf = ReplayBuffer.open(zarr_path)
-            if buf.n_episodes >= n_demos and all(k in buf.keys() for k in keys):
+            if buf.n_episodes >= n_demos and all(k in buf for k in keys):
                 return zarr_path
-        except Exception:  # noqa: BLE001 - an unfinished buffer is made again below
+        except (OSError, ValueError, KeyError):   # an unfinished or foreign buffer: made again below
             pass
     folder.mkdir(parents=True, exist_ok=True)
     demo = rio.record_demos(task, n_demos, folder / "demo.hdf5", seed_start=0, action_noise=noise,
