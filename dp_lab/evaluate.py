@@ -12,11 +12,24 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["evaluate_checkpoint", "save_video"]
+__all__ = ["evaluate_checkpoint", "save_video", "video_label"]
+
+
+def video_label(video: dict) -> str:
+    """What a filmed episode's overlay says: its seed, then success, or failure and the phase it reached.
+
+    >>> video_label({"seed": 1000003, "success": False, "phase": "transport"})
+    'seed 1000003\nfailure in transport'
+    """
+    outcome = "success" if video["success"] else "failure"
+    if not video["success"] and video.get("phase"):
+        outcome += f" in {video['phase']}"
+    return f"seed {video['seed']}\n{outcome}"
 
 
 def save_video(result: dict, path, ncols: int | None = None, fps: int = 20, overwrite: bool = False) -> Path:
-    """An mp4 grid of ``result["videos"]``, each framed green (success) or red (failure).
+    """An mp4 grid of ``result["videos"]``, each framed green (success) or red (failure) and labelled
+    with :func:`video_label` (a video without ``"phase"`` just says success or failure).
 
     ``path`` replaces an existing file only with ``overwrite``, and only a video dp_lab wrote."""
     from .video import grid, overlay, write_mp4
@@ -24,8 +37,7 @@ def save_video(result: dict, path, ncols: int | None = None, fps: int = 20, over
     vids = result.get("videos") or []
     if not vids:
         raise ValueError("no episodes were recorded: pass video_episodes > 0")
-    framed = [overlay(v["frames"], f"seed {v['seed']}: {'success' if v['success'] else 'failure'}", v["success"])
-              for v in vids]
+    framed = [overlay(v["frames"], video_label(v), v["success"]) for v in vids]
     return write_mp4(path, grid(framed, ncols=ncols), fps=fps, overwrite=overwrite)
 
 
@@ -33,17 +45,21 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
                         video: str | None = None, json_path: str | None = None, video_episodes: int = 4,
                         sampler: str | None = None, num_inference_steps: int | None = None,
                         n_action_steps: int | None = None, max_steps: int | None = None,
-                        progress: bool = True, overwrite: bool = False) -> dict:
+                        progress: bool = True, overwrite: bool = False, video_size: int | None = None) -> dict:
     """Evaluate ``checkpoint``'s EMA policy; returns the JSON-ready result (videos written, not returned).
 
     ``video`` (.mp4) and ``json_path`` are checked before any episode runs; they replace existing
-    files only with ``overwrite``, and only ones dp_lab wrote as a video and an evaluation.
+    files only with ``overwrite``, and only ones dp_lab wrote as a video and an evaluation. The video
+    films the first ``video_episodes`` from dp_lab's overview camera at ``video_size`` px (default
+    :data:`dp_lab.sim.video_camera.VIDEO_SIZE`, 256), tiled 2x2 for four; the policy still sees its
+    own cameras at the size it trained on.
     """
     from . import safety
     from .checkpoint import load_policy
     from .data.robosuite_io import check_count
     from .sim.envs import EVAL_SEEDS_START
     from .sim.rollout import camera_size_of, evaluate, without_videos
+    from .sim.video_camera import VIDEO_SIZE
     from .video import video_output
 
     check_count("episodes", episodes, 1, 100_000)
@@ -52,6 +68,8 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
         check_count("seed", seed, 0, 2**31 - 1 - episodes)
     if max_steps is not None:
         check_count("max_steps", max_steps, 1, 100_000)
+    video_size = VIDEO_SIZE if video_size is None else video_size
+    check_count("video_size", video_size, 16, 1024)
     vid_out = video_output(video, overwrite, reads=[checkpoint]) if video else None
     json_out = safety.Output(json_path, "eval", overwrite, reads=[checkpoint]) if json_path else None
     safety.ready(vid_out, json_out)
@@ -63,7 +81,8 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     n_video = min(video_episodes, episodes) if video else 0
     with torch.no_grad():
         res = evaluate(policy, task=cfg.data.task, robot=cfg.data.robot, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
-                       camera_size=camera_size_of(policy), video_episodes=n_video, progress=progress)
+                       camera_size=camera_size_of(policy), video_episodes=n_video, video_size=video_size,
+                       progress=progress)
     if video:
         save_video(res, vid_out)
     out = without_videos(res)

@@ -31,14 +31,15 @@ def _as_frames(frames, where: str) -> list[np.ndarray]:
     return frames
 
 
-def overlay(frames: Sequence[np.ndarray], text: str = "", ok: bool | None = None, border: int | None = None
-            ) -> list[np.ndarray]:
+def overlay(frames: Sequence[np.ndarray], text: str = "", ok: bool | None = None, border: int | None = None,
+            font_size: int | None = None) -> list[np.ndarray]:
     """New frames with a coloured border (green ``ok=True``, red ``False``, none for ``None``) and ``text``
-    in the top-left corner (PIL's default font on a dark box).
+    (one or more lines) in the top-left corner, in PIL's default font on a dark box.
 
-    ``border`` is in pixels; default ``max(2, W // 40)``. The input frames are not changed.
+    ``border`` and ``font_size`` are in pixels; defaults ``max(2, W // 40)`` and ``max(10, W // 20)``
+    (10 px at 128 wide, 12 at 256). The input frames are not changed.
     """
-    from PIL import Image, ImageDraw
+    from PIL import Image, ImageDraw, ImageFont
 
     frames = _as_frames(frames, "overlay")
     h, w = frames[0].shape[:2]
@@ -46,11 +47,12 @@ def overlay(frames: Sequence[np.ndarray], text: str = "", ok: bool | None = None
     colour = None if ok is None else (GREEN if ok else RED)
     label = None
     if text:  # draw the label once, paste it into every frame
+        font = ImageFont.load_default(size=max(10, w // 20) if font_size is None else font_size)
         probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
-        x0, y0, x1, y1 = probe.textbbox((0, 0), text)
+        x0, y0, x1, y1 = probe.textbbox((0, 0), text, font=font)
         lw, lh = min(x1 - x0 + 4, w - 2 * b), min(y1 - y0 + 4, h - 2 * b)
         img = Image.new("RGB", (x1 - x0 + 4, y1 - y0 + 4), (0, 0, 0))
-        ImageDraw.Draw(img).text((2 - x0, 2 - y0), text, fill=(255, 255, 255))
+        ImageDraw.Draw(img).text((2 - x0, 2 - y0), text, fill=(255, 255, 255), font=font)
         label = np.asarray(img)[:lh, :lw]
     out = []
     for f in frames:

@@ -1,4 +1,5 @@
-"""dp_lab.sim.rollout (receding-horizon episodes, evaluate, Stack phases) and dp_lab.video.
+"""dp_lab.sim.rollout (receding-horizon episodes, evaluate), dp_lab.sim.phases (Stack and Lift phases),
+dp_lab.sim.video_camera (the camera videos are filmed from) and dp_lab.video.
 
 The rollout machinery is tested with policies whose behaviour we know: the scripted expert wrapped
 as a Policy (it must succeed), a do-nothing policy (it must fail, at "grasp" on Stack), and a
@@ -14,11 +15,14 @@ import numpy as np
 import pytest
 import torch
 
+from dp_lab.evaluate import save_video, video_label
 from dp_lab.sim import rollout
 from dp_lab.sim.envs import EVAL_SEEDS_START, make_env, reset_seeded
 from dp_lab.sim.experts import expert_rng, make_expert
-from dp_lab.sim.rollout import (STACK_PHASES, ObsHistory, Policy, StackPhaseTracker, camera_names_for, evaluate,
-                                run_rollout, stack_phase, wilson_interval, without_videos)
+from dp_lab.sim.rollout import (LIFT_PHASES, STACK_PHASES, ObsHistory, PhaseTracker, Policy, StackPhaseTracker,
+                                camera_names_for, evaluate, lift_phase, run_rollout, stack_phase, wilson_interval,
+                                without_videos)
+from dp_lab.sim.video_camera import VIDEO_SIZE, VIEWS, FreeView, render_view, resolve_view
 from dp_lab.safety import OutputError
 from dp_lab.video import grid, overlay, read_mp4, write_mp4
 
@@ -83,6 +87,7 @@ class ConstantPolicy:
 
     def predict_action(self, obs):
         self.calls += 1
+        self.last_obs = obs
         a = torch.tensor(np.tile(self.action, (1, self.n_action_steps + 4, 1)), dtype=torch.float32)
         return {"action": a[:, :self.n_action_steps], "action_pred": a}
 
@@ -222,6 +227,25 @@ def test_bad_inputs_say_what_to_do(lift_env):
         stack_phase(lift_env)
 
 
+def test_lift_phases_follow_the_scripted_expert(lift_env, stack_env):
+    expert, phases = make_expert("Lift"), []
+    obs = reset_seeded(lift_env, EVAL_SEEDS_START)
+    expert.reset(obs, expert_rng(EVAL_SEEDS_START))
+    tracker = PhaseTracker(lift_phase, LIFT_PHASES)
+    for _ in range(150):
+        obs, _, _, _ = lift_env.step(expert.act(obs))
+        tracker(lift_env)
+        phases.append(lift_phase(lift_env))
+        if phases[-1] == "done":
+            break
+    assert phases[0] == "grasp" and phases[-1] == "done" and tracker.furthest == "done"
+    firsts = [phases.index(p) for p in LIFT_PHASES]
+    assert firsts == sorted(firsts)  # grasp, then held ("lift"), then up: every stage, in order
+    assert phases.index("done") - phases.index("lift") >= 3  # it held the cube for a while before it was up
+    with pytest.raises(ValueError, match="lift_phase"):
+        lift_phase(stack_env)
+
+
 @needs_gl
 def test_evaluate_with_a_camera_records_video(lift_expert, tmp_path, monkeypatch):
     made = {}
@@ -250,6 +274,92 @@ def test_evaluate_with_a_camera_records_video(lift_expert, tmp_path, monkeypatch
     assert len(read_mp4(path)) == len(frames)
 
 
+def _red(frame):
+    """Pixels of the red Lift cube."""
+    f = frame.astype(int)
+    return (f[..., 0] > 100) & (f[..., 0] > 2 * f[..., 1]) & (f[..., 0] > 2 * f[..., 2])
+
+
+@needs_gl
+@pytest.mark.parametrize("robot", ["Panda", "MyCobot"])
+def test_the_overview_shows_arm_and_cube(robot):
+    env = make_env("Lift", robot=robot, has_offscreen_renderer=True)
+    try:
+        reset_seeded(env, EVAL_SEEDS_START)
+        view = resolve_view(env, "overview", VIDEO_SIZE)
+        assert view is VIEWS[robot]
+        frame = render_view(env, view, VIDEO_SIZE)
+        assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
+        assert _red(frame).sum() > 100  # the cube is a patch, not a dot (~15 px wide for the Panda)
+        assert frame[-16:].mean() > frame[:16].mean()  # upright: the white table is at the bottom
+        # a named camera still renders as before, and a FreeView of one's own works
+        assert resolve_view(env, "agentview", 64) == "agentview"
+        assert render_view(env, "agentview", 64).shape == (64, 64, 3)
+        cube = tuple(float(x) for x in env.sim.data.body_xpos[env.cube_body_id])
+        mine = FreeView(lookat=cube, distance=0.15, azimuth=180.0, elevation=-30.0)
+        close = render_view(env, resolve_view(env, mine, 64), 64)
+        assert _red(close).mean() > 2 * _red(frame).mean()  # a close-up of the cube: more of the picture is cube
+        with pytest.raises(ValueError, match="'topview' is not in this model.*agentview.*'overview'"):
+            resolve_view(env, "topview", 64)
+        with pytest.raises(ValueError, match="video_size"):
+            resolve_view(env, "overview", 0)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="distance"):
+        FreeView(lookat=(0, 0, 0), distance=0)
+
+
+@needs_gl
+def test_videos_are_filmed_large_apart_from_the_policy_cameras_in_video_episodes_only(monkeypatch, tmp_path):
+    filmed = []
+
+    def counting_render(env, view, size):
+        filmed.append((view, size))
+        return real_render(env, view, size)
+
+    real_render = rollout.render_view
+    monkeypatch.setattr(rollout, "render_view", counting_render)
+    policy = ConstantPolicy(obs_keys=("robot0_eef_pos", "agentview_image"))  # stands still: fails at "grasp"
+    res = evaluate(policy, task="Lift", n_episodes=3, max_steps=12, video_episodes=2, progress=False)
+    # the policy's camera stays at its trained 84 px ...
+    assert res["camera_names"] == ["agentview"] and res["camera_size"] == 84
+    assert policy.last_obs["agentview_image"].shape == (1, 2, 84, 84, 3)
+    # ... while the video is 256 px from the overview camera, one frame at the reset and one a step
+    assert [v["seed"] for v in res["videos"]] == [EVAL_SEEDS_START, EVAL_SEEDS_START + 1]
+    for v in res["videos"]:
+        assert len(v["frames"]) == 13 and v["frames"][0].shape == (256, 256, 3)
+        assert not v["success"] and v["phase"] == "grasp"
+    # the third episode filmed nothing: every video-camera render belongs to a filmed frame
+    assert len(filmed) == 2 * 13 and set(filmed) == {(VIEWS["Panda"], 256)}
+    assert video_label(res["videos"][0]) == "seed 1000000\nfailure in grasp"
+    # filming leaves the policy's pictures exactly as they are without it
+    env = make_env("Lift", camera_names=("agentview",))
+    try:
+        seen = []
+        for camera in ("overview", None):
+            run_rollout(env, policy, seed=EVAL_SEEDS_START, max_steps=6, video_camera=camera)
+            seen.append(policy.last_obs["agentview_image"])
+        assert torch.equal(seen[0], seen[1])
+    finally:
+        env.close()
+
+    path = save_video(res, tmp_path / "grid.mp4")
+    back = read_mp4(path)
+    assert back.shape == (13, 256, 2 * 256 + 2, 3)  # two cells side by side, 2 px apart
+    raw, shown = res["videos"][0]["frames"][5].astype(int), back[5, :, :256].astype(int)
+    label = (slice(8, 34), slice(8, 100))   # two lines of 12 px text below the 6 px border
+    assert np.abs(shown[label] - raw[label]).mean() > 25  # the label is drawn there ...
+    assert np.abs(shown[60:200, 60:200] - raw[60:200, 60:200]).mean() < 6  # ... and the scene is untouched
+    assert shown[2, 128, 0] > 150 and shown[2, 128, 1] < 100  # red border: a failure
+    assert path.stat().st_size < 200_000
+
+
+def test_video_label_says_seed_outcome_and_phase():
+    assert video_label({"seed": 5, "success": True, "phase": "done"}) == "seed 5\nsuccess"
+    assert video_label({"seed": 5, "success": False, "phase": "transport"}) == "seed 5\nfailure in transport"
+    assert video_label({"seed": 5, "success": False}) == "seed 5\nfailure"  # videos made before phases, or by hand
+
+
 # --- video helpers ---------------------------------------------------------------------------------
 
 def _frames(n, h=32, w=48, value=100):
@@ -267,6 +377,10 @@ def test_overlay_draws_border_and_label_without_touching_the_input():
     assert np.all(frames[0] == 100)  # input unchanged
     plain = overlay(frames, "", ok=None)
     assert all(np.array_equal(a, b) for a, b in zip(plain, frames))
+    # the text grows with the frame: two lines at 256 px are taller than one line at 48
+    big = overlay(_frames(1, h=256, w=256), "seed 7\nsuccess")[0]
+    rows = np.flatnonzero((big[:, :, 0] == 255).any(axis=1))
+    assert rows.min() >= 6 and rows.max() - rows.min() > 20
 
 
 def test_grid_tiles_and_holds_last_frames():

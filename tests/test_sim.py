@@ -77,7 +77,8 @@ def test_gl_failures_are_recognised():
 
 
 def test_importing_dp_lab_sim_does_not_import_the_simulator():
-    code = ("import sys, dp_lab, dp_lab.sim.envs, dp_lab.sim.experts; "
+    code = ("import sys, dp_lab, dp_lab.sim.envs, dp_lab.sim.experts, dp_lab.sim.quiet, dp_lab.sim.phases, "
+            "dp_lab.sim.video_camera, dp_lab.sim.rollout; "
             "loaded = [m for m in ('robosuite', 'mujoco') if m in sys.modules]; "
             "assert not loaded, loaded")
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "PYTHONPATH": os.getcwd()})

@@ -84,6 +84,8 @@ class _RobosuiteImportHook:
         if fullname != "robosuite":
             return None
         _remove_hooks()  # one shot, and the search below must not find us again
+        from ..sim.quiet import quiet_robosuite
+        quiet_robosuite()   # before robosuite's own import-time warnings, whoever imports it first
         spec = None
         for finder in sys.meta_path:
             find = getattr(finder, "find_spec", None)

@@ -1,10 +1,13 @@
 """Making robosuite environments: version and EGL checks, fast render settings, seeded resets.
 
 robosuite and MuJoCo are imported inside the functions that need them, so importing this module is
-cheap. Importing it does one thing: on a Linux machine with no display and no ``MUJOCO_GL`` set, it
+cheap. Importing it does two things. On a Linux machine with no display and no ``MUJOCO_GL`` set, it
 picks the headless GL backend that works here, EGL (GPU or Mesa) or else OSMesa (CPU), sets
 ``MUJOCO_GL`` to it and says so in one line (see :func:`configure_gl`), because MuJoCo picks its GL
-backend when it is first imported. Child processes inherit the choice.
+backend when it is first imported. Child processes inherit the choice. And it puts a filter on
+robosuite's logger that drops the handful of messages robosuite prints on every import and every
+``make`` and that ask nothing of a dp_lab user (see :mod:`dp_lab.sim.quiet`); other robosuite
+warnings still show.
 
 Episode seeds. Episode ``seed`` is the same episode everywhere: :func:`reset_seeded` reseeds the
 generator robosuite draws cube placement and robot init noise from. Training demos use seeds from
@@ -39,6 +42,8 @@ import sys
 import traceback
 
 import numpy as np
+
+from .quiet import import_wrappers_quietly, quiet_robosuite
 
 __all__ = ["TRAIN_SEEDS_START", "EVAL_SEEDS_START", "train_seed", "eval_seed", "version_problem",
            "check_versions", "configure_gl", "make_env", "default_controller_config", "apply_render_settings",
@@ -148,6 +153,7 @@ def configure_gl(environ=os.environ, probe=gl_works, say=lambda msg: print(msg, 
 
 
 configure_gl()
+quiet_robosuite()
 
 _GL_MARKERS = ("/OpenGL/", "/mujoco/egl/", "/mujoco/osmesa/", "/mujoco/glfw/", "/mujoco/gl_context",
                "/robosuite/renderers/context/")
@@ -174,11 +180,13 @@ def _gl_error(exc: BaseException, what: str) -> RuntimeError:
 
 
 def _import_robosuite():
-    """Check versions, pick the GL backend, import robosuite; GL failures become a RuntimeError."""
+    """Check versions, pick the GL backend, import robosuite quietly; GL failures become a RuntimeError."""
     check_versions()
     configure_gl()
+    quiet_robosuite()
     try:
         import robosuite
+        import_wrappers_quietly()
     except Exception as exc:  # noqa: BLE001 - re-raised below, with a fix when it is GL
         if _is_gl_failure(exc):
             raise _gl_error(exc, "import robosuite (which imports mujoco)") from exc

@@ -16,9 +16,11 @@ Seeds: episode ``i`` of an evaluation is ``seed_start + i``, from ``EVAL_SEEDS_S
 default, so evaluation never replays a training demo's cube placement (see :mod:`dp_lab.sim.envs`).
 
 Success is robosuite's own ``env._check_success()``; an episode stops at its first success (plus a
-few steps of tail when recording video) or at ``max_steps``. For Stack, :func:`stack_phase` says how
-far a failed episode got (grasp, transport, place, release), read from the simulator's contacts and
-geometry, not from the policy.
+few steps of tail when recording video) or at ``max_steps``. How far a failed episode got (Stack:
+grasp, transport, place, release) is read from the simulator's contacts and geometry, not from the
+policy (:mod:`dp_lab.sim.phases`; its names are importable from here too). Videos are filmed from
+their own camera (:mod:`dp_lab.sim.video_camera`, 256 px), apart from the policy's 84 px cameras, and
+only in the episodes that are filmed.
 """
 
 from __future__ import annotations
@@ -33,13 +35,14 @@ import torch
 
 from ..runtime import torch_threads
 from .envs import EVAL_SEEDS_START, format_obs, make_env, reset_seeded
+from .phases import LIFT_PHASES, STACK_PHASES, PhaseTracker, StackPhaseTracker, lift_phase, stack_phase
+from .video_camera import OVERVIEW, VIDEO_SIZE, render_view, resolve_view
 
-__all__ = ["Policy", "ObsHistory", "run_rollout", "evaluate", "wilson_interval", "without_videos",
-           "stack_phase", "StackPhaseTracker", "STACK_PHASES", "DEFAULT_MAX_STEPS", "camera_names_for", "camera_size_of",
-           "action_change"]
+__all__ = ["Policy", "ObsHistory", "run_rollout", "evaluate", "wilson_interval", "without_videos", "stack_phase",
+           "StackPhaseTracker", "STACK_PHASES", "lift_phase", "LIFT_PHASES", "PhaseTracker", "DEFAULT_MAX_STEPS",
+           "camera_names_for", "camera_size_of", "action_change"]
 
 DEFAULT_MAX_STEPS = {"Lift": 200, "Stack": 400}  # at 20 Hz: 10 s and 20 s; the experts need ~50 and ~115
-STACK_PHASES = ("grasp", "transport", "place", "release", "done")  # in order; "done" is success
 
 
 @runtime_checkable
@@ -132,84 +135,11 @@ class ObsHistory:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Stack failure phases
-# ---------------------------------------------------------------------------------------------------
-
-def stack_phase(env) -> str:
-    """Which stage of Stack the scene is in now, read from the simulator (not from the policy).
-
-    ``"grasp"``      cubeA not held off the table yet
-    ``"transport"``  cubeA grasped and lifted (bottom > 1 cm above the table), not yet over cubeB
-    ``"place"``      cubeA grasped, its centre within cubeB's top face in x-y and its bottom above
-                     cubeB's top, but not resting on cubeB
-    ``"release"``    cubeA touching cubeB and lifted (robosuite's test), but still grasped
-    ``"done"``       touching, lifted and not grasped: exactly robosuite's ``_check_success()``
-
-    "Grasped" is robosuite's ``env._check_grasp`` (both finger pads touching cubeA); "lifted" for
-    release/done is robosuite's own (cubeA centre > table + 4 cm), so ``"done"`` agrees with success.
-    """
-    for name in ("cubeA", "cubeB", "table_offset"):
-        if not hasattr(env, name):
-            raise ValueError(f"stack_phase: env {type(env).__name__} has no {name}; it reads robosuite's Stack.")
-    data = env.sim.data
-    a = np.asarray(data.body_xpos[env.cubeA_body_id])
-    b = np.asarray(data.body_xpos[env.cubeB_body_id])
-    half_a, half_b = float(env.cubeA.size[2]), float(env.cubeB.size[2])
-    table_z = float(env.table_offset[2])
-    grasped = bool(env._check_grasp(gripper=env.robots[0].gripper, object_geoms=env.cubeA))
-    on_b = bool(env.check_contact(env.cubeA, env.cubeB)) and a[2] > table_z + 0.04
-    if on_b:
-        return "release" if grasped else "done"
-    if grasped and a[2] - half_a > table_z + 0.01:
-        over_b = np.all(np.abs(a[:2] - b[:2]) < half_b) and a[2] - half_a > b[2] + half_b - 0.002
-        return "place" if over_b else "transport"
-    return "grasp"
-
-
-class StackPhaseTracker:
-    """Per-step callback for :func:`run_rollout` that keeps the furthest Stack phase reached.
-
-    >>> tracker = StackPhaseTracker()
-    >>> run_rollout(env, policy, seed, 400, on_step=tracker)
-    >>> tracker.furthest            # e.g. "transport": it got cubeA up but never over cubeB
-    """
-
-    def __init__(self):
-        self.furthest = STACK_PHASES[0]
-
-    def reset(self) -> None:
-        self.furthest = STACK_PHASES[0]
-
-    def __call__(self, env) -> None:
-        phase = stack_phase(env)
-        if STACK_PHASES.index(phase) > STACK_PHASES.index(self.furthest):
-            self.furthest = phase
-
-
-# ---------------------------------------------------------------------------------------------------
 # One episode
 # ---------------------------------------------------------------------------------------------------
 
-def _render(env, camera: str, size: int) -> np.ndarray:
-    """(size, size, 3) uint8, upright."""
-    return np.ascontiguousarray(env.sim.render(width=size, height=size, camera_name=camera)[::-1])
-
-
-def _check_video_camera(env, camera: str, size: int) -> None:
-    if not isinstance(size, (int, np.integer)) or size <= 0:
-        raise ValueError(f"run_rollout: video_size must be a positive int (pixels), got {size!r}.")
-    if not getattr(env, "has_offscreen_renderer", False) or env.sim._render_context_offscreen is None:
-        raise RuntimeError(f"run_rollout: video_camera={camera!r} needs an env with an offscreen renderer; this "
-                           f"one renders nothing. Make it with make_env(task, camera_names=(...)) or "
-                           f"make_env(task, has_offscreen_renderer=True).")
-    model = env.sim.model
-    names = [model.camera_id2name(i) for i in range(model.ncam)]
-    if camera not in names:
-        raise ValueError(f"run_rollout: video_camera {camera!r} is not in this model; its cameras: {', '.join(names)}.")
-
-
-def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: str | None = None,
-                video_size: int = 128, record_chunks: bool = False, tail_steps: int | None = None,
+def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=None,
+                video_size: int = VIDEO_SIZE, record_chunks: bool = False, tail_steps: int | None = None,
                 on_step: Callable | None = None, noise_seed: int | None = None) -> dict:
     """One closed-loop, receding-horizon episode of ``policy`` in ``env`` from episode ``seed``.
 
@@ -223,7 +153,9 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
         policy: a :class:`Policy`.
         seed: episode seed (:func:`reset_seeded`).
         max_steps: most actions to run.
-        video_camera: camera to record (rendered at ``video_size``; needs an offscreen renderer), or None.
+        video_camera: what to film, at ``video_size`` (needs an offscreen renderer), apart from the
+            policy's cameras: ``"overview"`` (dp_lab's view of arm and cube), a camera of the model
+            (``"agentview"``), a :class:`~dp_lab.sim.video_camera.FreeView`; None films nothing.
         record_chunks: keep every plan as ``(t, action_pred (T_p, D_a))``, t the step it was made at.
         tail_steps: actions to keep running after the first success (for the video); default 10 with
             ``video_camera``, else 0.
@@ -248,8 +180,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
     n_act = policy.n_action_steps
     if not isinstance(n_act, (int, np.integer)) or n_act < 1:
         raise ValueError(f"run_rollout: policy.n_action_steps (T_a) must be an int >= 1, got {n_act!r}.")
-    if video_camera is not None:
-        _check_video_camera(env, video_camera, video_size)
+    view = resolve_view(env, video_camera, video_size) if video_camera is not None else None
     if tail_steps is None:
         tail_steps = 10 if video_camera is not None else 0
     keys = tuple(policy.obs_keys)
@@ -265,7 +196,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
     policy.reset()
     history = ObsHistory(policy.n_obs_steps)
     history.reset(obs)
-    frames = [_render(env, video_camera, video_size)] if video_camera else None
+    frames = [render_view(env, view, video_size)] if view is not None else None
     eef = [np.array(obs["robot0_eef_pos"], dtype=np.float64)]
     chunks, plan_times, executed = [], [], []
     plan: np.ndarray | None = None
@@ -290,7 +221,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera: st
         history.push(obs)
         eef.append(np.array(obs["robot0_eef_pos"], dtype=np.float64))
         if frames is not None:
-            frames.append(_render(env, video_camera, video_size))
+            frames.append(render_view(env, view, video_size))
         if on_step is not None:
             on_step(env)
         if first_success is None:
@@ -378,7 +309,7 @@ def without_videos(result: dict) -> dict:
 
 def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_start: int = EVAL_SEEDS_START,
              max_steps: int | None = None, robot: str = "Panda", camera_names: Sequence[str] | None = None,
-             camera_size: int = 84, video_episodes: int = 0, video_camera: str = "agentview", video_size: int = 128,
+             camera_size: int = 84, video_episodes: int = 0, video_camera=OVERVIEW, video_size: int = VIDEO_SIZE,
              progress: bool = True, env=None) -> dict:
     """Success rate of ``policy`` on ``n_episodes`` seeded episodes, seeds ``seed_start + i``.
 
@@ -386,7 +317,8 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
         camera_names: cameras to render into the observations; default the policy's ``*_image`` keys.
         camera_size: their size (pixels), as in training.
         max_steps: actions per episode; default :data:`DEFAULT_MAX_STEPS` (Lift 200, Stack 400 at 20 Hz).
-        video_episodes: record the first this many episodes from ``video_camera`` at ``video_size``.
+        video_episodes: film the first this many episodes from ``video_camera`` (see :func:`run_rollout`)
+            at ``video_size``; the policy's cameras stay at ``camera_size``; other episodes film nothing.
         env: an env to reuse (its cameras must cover the policy's); by default one is made and closed.
 
     Returns:
@@ -397,7 +329,8 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
             plan), mean_action_change (:func:`action_change`, mean over episodes),
             per_episode [{seed, success, steps, action_change}] (Stack adds failure_phase: the furthest
             of STACK_PHASES a failed episode reached, None on success), failure_phases (Stack: counts);
-            videos: [{seed, success, frames: list of (S, S, 3) uint8}] for the first video_episodes.
+            videos: [{seed, success, phase, frames: list of (S, S, 3) uint8}] for the first video_episodes;
+            phase is the furthest of STACK_PHASES / LIFT_PHASES reached (None for other tasks).
     """
     if max_steps is None:
         if task not in DEFAULT_MAX_STEPS:
@@ -418,6 +351,8 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
         extra = {"has_offscreen_renderer": True} if video_episodes and not camera_names else {}
         env = make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=camera_size, **extra)
     tracker = StackPhaseTracker() if task == "Stack" else None
+    # Lift's phase is only for the video's label, so only the filmed episodes pay for it
+    film_tracker = tracker or (PhaseTracker(lift_phase, LIFT_PHASES) if task == "Lift" else None)
 
     from tqdm.auto import tqdm
 
@@ -428,17 +363,19 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
             bar = tqdm(range(n_episodes), desc=f"eval {task}", disable=not progress)
             for i in bar:
                 seed = int(seed_start) + i
-                if tracker is not None:
-                    tracker.reset()
-                r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if i < video_episodes else None,
-                                video_size=video_size, on_step=tracker)
+                filmed = i < video_episodes
+                if (on_step := film_tracker if filmed else tracker) is not None:
+                    on_step.reset()
+                r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if filmed else None,
+                                video_size=video_size, on_step=on_step)
                 ep = dict(seed=seed, success=bool(r["success"]), steps=int(r["steps"]),
                           action_change=r["action_change"])
                 if tracker is not None:
                     ep["failure_phase"] = None if r["success"] else tracker.furthest
                 episodes.append(ep)
                 if "frames" in r:
-                    videos.append(dict(seed=seed, success=ep["success"], frames=r["frames"]))
+                    videos.append(dict(seed=seed, success=ep["success"], frames=r["frames"],
+                                       phase=film_tracker.furthest if film_tracker is not None else None))
                 plan_ms.append(r["inference_ms"] * r["n_plans"])
                 n_plans += r["n_plans"]
                 bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/{len(episodes)}")
