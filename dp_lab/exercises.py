@@ -75,6 +75,11 @@ def check(id: str, value: float) -> float:
 # mode where they differ), then widened to what a learner's own run could show.
 # -- 01: the multimodal toy --
 register(
+    Exercise("01.1", "share of samples going left, 80/20 demos", 65, 92, "%"),
+    Exercise("01.2", "the regressor's sideways swing as a share of a demo's, 80/20 demos", 0.45, 0.75),
+    Exercise("01.3", "DDIM eta = 1: share of one A^K's runs on its majority side", 55, 85, "%"),
+    Exercise("01.4", "DDIM with one step: share of samples hitting the obstacle", 80, 100, "%"),
+    Exercise("01.5", "open-loop single steps, 80/20 demos: share of paths switching sides", 60, 97, "%"),
 )
 # -- 02: the dataset --
 register(
@@ -84,11 +89,13 @@ register(
 )
 # -- 03: training on Lift --
 register(
+    Exercise("03.1", "mean action change per step at T_a = 1 over T_a = 8 (shipped lift_lowdim)", 1.2, 2.5, "x"),
+    Exercise("03.2", "mean episode length at T_a = 15 over T_a = 8 (shipped lift_lowdim)", 0.95, 1.8, "x"),
 )
 # -- 04: evaluating Stack --
 register(
     Exercise("04.1", "action change per step with 1 DDIM step (10 steps give about 0.18)", 1.5, 2.4),
-    Exercise("04.2", "ms per action chunk with 10 DDIM steps over 1 step", 4, 12, "x"),
+    Exercise("04.2", "CPU time per action chunk with 10 DDIM steps over 1 step", 4, 12, "x"),
     Exercise("04.3", "action change per step with T_a = 1 over T_a = 8", 1.2, 2.5, "x"),
     Exercise("04.4", "share of 200 chunks sampled at the ambiguous start that turn the hand left", 25, 55, "%"),
 )

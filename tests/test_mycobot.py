@@ -304,3 +304,14 @@ def test_workspace_orientation_and_conditioning():
     assert np.all(ws["jacobian_cond"] >= 1.0)
     # pointing down is rare among uniform joint samples, but reachable
     assert 0 < (ws["down_angle"] < np.deg2rad(30)).mean() < 0.2
+
+
+def test_one_key_press_moves_the_hand_a_fraction_of_its_goal(cobot_env):
+    from dp_lab.robots.teleop import key_press_cm
+
+    # pos_step 0.2 puts the OSC goal 1 cm away; the released key's next goal stops the hand at about 2.4 mm
+    moved = [key_press_cm(cobot_env, 0.2, axis) for axis in range(3)]
+    assert all(0.15 < m < 0.4 for m in moved), moved
+    assert key_press_cm(cobot_env, 0.5, 0) > max(moved)   # a bigger key moves it further
+    with pytest.raises(ValueError, match="axis must be"):
+        key_press_cm(cobot_env, 0.2, axis=3)

@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-__all__ = ["KeyboardLikeExpert", "main"]
+__all__ = ["KeyboardLikeExpert", "key_press_cm", "main"]
 
 
 class KeyboardLikeExpert:
@@ -51,6 +51,34 @@ class KeyboardLikeExpert:
         else:
             out[5] = np.sign(a[5]) * self.rot_step if abs(a[5]) >= self.rot_step / 2 else 0.0
         return out
+
+
+def key_press_cm(env, pos_step: float, axis: int = 0, seed: int = 0) -> float:
+    """How far one key press moves the grip site, in cm (notebook 05).
+
+    Rests 10 steps with the gripper open, presses one translation key once (``pos_step`` on ``axis``
+    0, 1 or 2: one step), releases it and lets the hand settle for 20 steps. The controller's goal
+    moves ``pos_step`` x 5 cm; the hand covers only part of that before the released key's next goal
+    (where the hand is then) stops it.
+    """
+    import numpy as np
+
+    from ..sim.envs import reset_seeded
+
+    if axis not in (0, 1, 2):
+        raise ValueError(f"key_press_cm: axis must be 0, 1 or 2 (x, y, z), got {axis!r}")
+    obs = reset_seeded(env, seed)
+    rest = np.zeros(env.action_dim)
+    rest[-1] = -1                      # no motion, gripper open
+    for _ in range(10):
+        obs, *_ = env.step(rest)
+    start = obs["robot0_eef_pos"].copy()
+    press = rest.copy()
+    press[axis] = pos_step
+    env.step(press)
+    for _ in range(20):                # released: each step's goal is where the hand is then
+        obs, *_ = env.step(rest)
+    return 100 * float(np.linalg.norm(obs["robot0_eef_pos"] - start))
 
 
 def main(argv: list[str] | None = None) -> int:
