@@ -24,7 +24,7 @@ class KeyboardLikeExpert:
     """Wraps a scripted expert; each action keeps one key's worth of motion.
 
     Per step, the largest of the expert's translation commands becomes one key press of
-    ``pos_step`` (action units; 1 unit is 0.05 m a step) in its direction, or nothing if it is under
+    ``pos_step`` (action units; 1 unit moves the OSC goal 0.05 m, and the hand, released, covers about a quarter of it) in its direction, or nothing if it is under
     half a step; the yaw command likewise becomes ``rot_step`` (1 unit is 0.5 rad) or nothing, and
     only when no translation key is pressed. The other rotations and the gripper pass through.
     """

@@ -14,7 +14,7 @@ So a position error ``e`` (m) becomes ``e / 0.05`` and a rotation error ``r`` (r
 Phases (``expert.phase``), in order:
 
     Lift:   approach -> descend -> grasp -> lift                                   (~50 steps at 20 Hz)
-    Stack:  approach -> descend -> grasp -> lift -> transport -> place -> release -> retreat  (~115)
+    Stack:  approach -> descend -> grasp -> lift -> transport -> place -> release -> retreat  (~100; 112 with action noise)
 
 A failed grasp (the cube stays on the table while the hand rises) goes back to ``approach``.
 :class:`MyCobotLiftExpert` is Lift on dp_lab's myCobot 280 (``make_expert("Lift", robot="MyCobot")``):

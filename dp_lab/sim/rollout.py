@@ -42,7 +42,7 @@ __all__ = ["Policy", "ObsHistory", "run_rollout", "evaluate", "wilson_interval",
            "StackPhaseTracker", "STACK_PHASES", "lift_phase", "LIFT_PHASES", "PhaseTracker", "DEFAULT_MAX_STEPS",
            "camera_names_for", "camera_size_of", "action_change"]
 
-DEFAULT_MAX_STEPS = {"Lift": 200, "Stack": 400}  # at 20 Hz: 10 s and 20 s; the experts need ~50 and ~115
+DEFAULT_MAX_STEPS = {"Lift": 200, "Stack": 400}  # at 20 Hz: 10 s and 20 s; the experts need ~50 and ~100
 
 
 @runtime_checkable
