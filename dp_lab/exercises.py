@@ -91,6 +91,8 @@ register(
 register(
     Exercise("03.1", "mean action change per step at T_a = 1 over T_a = 8 (shipped lift_lowdim)", 1.2, 2.5, "x"),
     Exercise("03.2", "mean episode length at T_a = 15 over T_a = 8 (shipped lift_lowdim)", 0.95, 1.8, "x"),
+    Exercise("03.3", "success rate on 50 evaluation episodes, 10 demos with action noise (data study)", 0.7, 1),
+    Exercise("03.4", "success rate on 50 evaluation episodes, 100 demos without action noise (data study)", 0.85, 1),
 )
 # -- 04: evaluating Stack --
 register(

@@ -283,6 +283,7 @@ def plot_data_study(results: list[dict], ax=None):
     ax.set_xscale("log")
     ticks = sorted({c["n_demos"] for r in results for c in r["cells"]})
     ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.minorticks_off()
     ax.set_ylim(-0.03, 1.05)
     ax.set_xlabel("demos trained on")
     ax.set_ylabel("success on unseen seeds")

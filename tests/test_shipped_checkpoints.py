@@ -15,7 +15,7 @@ from dp_lab.checkpoint import load_policy
 from dp_lab.evaluate import evaluate_checkpoint
 
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
-NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim"]
+NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim", "lift_lowdim_5demos"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -24,7 +24,7 @@ def test_record_and_file_agree(name):
     path = CKPTS / f"{name}.pt"
     assert path.stat().st_size < 6 * 2**20
     ckpt = torch.load(path, weights_only=True)
-    assert ckpt["config"]["name"] == rec["config"] == name
+    assert ckpt["config"]["name"] == rec["config"] and name.startswith(rec["config"])   # lift_lowdim_5demos: lift_lowdim
     assert ckpt["step"] == rec["train"]["steps"]
     ev = rec["eval"]
     assert ev["episodes"] == len(rec["eval_per_episode"]) == 50
@@ -32,13 +32,24 @@ def test_record_and_file_agree(name):
     lo, hi = ev["ci95"]
     assert lo <= ev["success_rate"] <= hi
     policy = load_policy(path)
-    assert policy.cfg.name == name and not policy.training
+    assert policy.cfg.name == rec["config"] and not policy.training
 
 
 @pytest.mark.parametrize("name,n", [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_image", 1),
-                                    ("mycobot_lowdim", 3)])
+                                    ("mycobot_lowdim", 3), ("lift_lowdim_5demos", 2)])
 def test_first_recorded_episodes_replay(name, n):
     rec = json.loads((CKPTS / f"{name}.json").read_text())
     res = evaluate_checkpoint(CKPTS / f"{name}.pt", episodes=n, progress=False)
     got = [{k: e[k] for k in ("seed", "success", "steps")} for e in res["per_episode"]]
     assert got == [{k: e[k] for k in ("seed", "success", "steps")} for e in rec["eval_per_episode"][:n]]
+
+
+def test_the_5_demo_policy_is_the_data_studys_5_demo_cell():
+    """Notebook 03 loads it as the report's budget: trained on the first 5 demos only, and it fails often."""
+    rec = json.loads((CKPTS / "lift_lowdim_5demos.json").read_text())
+    cfg = torch.load(CKPTS / "lift_lowdim_5demos.pt", weights_only=True)["config"]
+    assert (cfg["data"]["max_episodes"], cfg["data"]["val_ratio"]) == (5, 0.0)
+    study = json.loads((CKPTS.parent / "studies" / "lift_data_lowdim.json").read_text())
+    cell = [c for c in study["cells"] if (c["n_demos"], c["action_noise"]) == (5, 0.2)][0]
+    assert rec["study_cell_eval"]["successes"] == cell["successes"]
+    assert rec["eval"]["success_rate"] < 0.8   # what notebook 03 shows: the report's budget is not enough
