@@ -75,11 +75,11 @@ def check(id: str, value: float) -> float:
 # mode where they differ), then widened to what a learner's own run could show.
 # -- 01: the multimodal toy --
 register(
-    Exercise("01.1", "share of samples going left, 80/20 demos", 65, 92, "%"),
-    Exercise("01.2", "the regressor's sideways swing as a share of a demo's, 80/20 demos", 0.45, 0.75),
-    Exercise("01.3", "DDIM eta = 1: share of one A^K's runs on its majority side", 55, 85, "%"),
-    Exercise("01.4", "DDIM with one step: share of samples hitting the obstacle", 80, 100, "%"),
-    Exercise("01.5", "open-loop single steps, 80/20 demos: share of paths switching sides", 60, 97, "%"),
+    Exercise("01.1", "80/20 demos: share of DDPM-100 samples going left", 70, 90, "%"),
+    Exercise("01.2", "80/20 demos: the regressor's sideways swing as a share of a demo's", 0.45, 0.75),
+    Exercise("01.3", "DDIM eta = 1: share of one A^K's runs on its majority side", 50, 80, "%"),
+    Exercise("01.4", "DDIM with one step: share of samples hitting the obstacle", 90, 100, "%"),
+    Exercise("01.5", "80/20 demos, open-loop single steps: share of paths switching sides", 70, 95, "%"),
 )
 # -- 02: the dataset --
 register(

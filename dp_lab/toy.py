@@ -9,6 +9,10 @@ equal probability, whatever x0 is, so one observation has two valid action seque
 
 An MSE regressor learns the *mean* path, which runs straight through the obstacle. A diffusion
 model learns the distribution and samples one side or the other.
+
+A second, closed-loop variant (:func:`replan_demos`, :func:`closed_loop`) observes the *current*
+position instead of the start, predicts the next 16 waypoints from there, executes a few and
+re-plans, as a receding-horizon robot policy does.
 """
 
 from __future__ import annotations
@@ -27,8 +31,9 @@ from .normalize import MinMaxNormalizer
 from .train import make_lr_schedule, make_optimizer, seed_everything
 
 __all__ = ["RADIUS", "HORIZON", "make_demos", "classify", "mode_shares", "side_switches",
-           "nearest_demo_distance", "MLPRegressor", "ToyResult", "train_diffusion", "train_regressor", "sample_paths",
-           "sample_single_steps", "toy_config"]
+           "nearest_demo_distance", "ideal_path_error", "MLPRegressor", "ToyResult", "train_diffusion",
+           "train_regressor", "sample_paths", "sample_single_steps", "fixed_noise_sides", "replan_demos",
+           "closed_loop", "toy_config", "plot_paths", "draw_unet"]
 
 RADIUS = 0.35      # obstacle radius, centred at the origin
 HORIZON = 16       # waypoints per path
@@ -36,11 +41,19 @@ BULGE = 0.75       # how far the demos swing sideways at the middle
 MIDDLE = slice(4, 12)  # waypoints beside the obstacle
 
 
-def make_demos(n: int, seed: int = 0, noise: float = 0.02) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """n demos: obs (n, 2), paths (n, 16, 2), side (n,) with -1 = left, +1 = right."""
+def make_demos(n: int, seed: int = 0, noise: float = 0.02,
+               left_share: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n demos: obs (n, 2), paths (n, 16, 2), side (n,) with -1 = left, +1 = right.
+
+    Each demo goes left with probability ``left_share`` (0.5: the balanced task of the notebook).
+    """
+    if not 0.0 <= left_share <= 1.0:
+        raise ValueError(f"left_share is a probability, got {left_share}")
     rng = np.random.default_rng(seed)
     x0 = rng.uniform(-0.2, 0.2, n)
-    side = rng.choice([-1.0, 1.0], n)
+    # the balanced draw is kept as it was, so seed 0 gives the same demos as before left_share existed
+    side = rng.choice([-1.0, 1.0], n) if left_share == 0.5 else \
+        rng.choice([-1.0, 1.0], n, p=[left_share, 1 - left_share])
     s = np.linspace(0.0, 1.0, HORIZON)
     x = x0[:, None] * (1 - s) + side[:, None] * BULGE * np.sin(np.pi * s) + rng.normal(0, noise, (n, HORIZON))
     y = np.broadcast_to(-1 + 2 * s, (n, HORIZON)) + rng.normal(0, noise, (n, HORIZON))
@@ -79,12 +92,24 @@ def nearest_demo_distance(paths: np.ndarray, demos: np.ndarray) -> float:
     return float(np.sqrt(np.maximum(d2.min(axis=1), 0) / HORIZON).mean())
 
 
-def toy_config(fast: bool = False) -> Config:
-    """The toy's preset: a small U-Net; ``fast`` shrinks training for CI."""
+def ideal_path_error(paths: np.ndarray, obs: np.ndarray) -> float:
+    """Mean RMS distance from each path (N, 16, 2) to the noise-free demo from its start obs (N, 2),
+    on the side the path chose. Unlike :func:`nearest_demo_distance` it checks the start too, so it
+    measures how well the model follows its condition."""
+    paths, s = np.asarray(paths), np.linspace(0.0, 1.0, HORIZON)
+    side = np.sign(paths[:, MIDDLE, 0].mean(axis=1))
+    x = np.asarray(obs)[:, :1] * (1 - s) + side[:, None] * BULGE * np.sin(np.pi * s)
+    ideal = np.stack([x, np.broadcast_to(-1 + 2 * s, x.shape)], axis=-1)
+    return float(np.sqrt(((paths - ideal) ** 2).sum(-1).mean(1)).mean())
+
+
+def toy_config(fast: bool = False, horizon: int = HORIZON) -> Config:
+    """The toy's preset: a small U-Net; ``fast`` shrinks training for CI. ``horizon`` is T_p (16 for
+    whole paths; the closed-loop variant predicts 8 waypoints ahead)."""
     return Config(
         unet=UnetConfig(down_dims=(32, 64), diffusion_step_embed_dim=64),
         scheduler=SchedulerConfig(num_train_timesteps=100, sampler="ddim", num_inference_steps=10),
-        horizon=HorizonConfig(n_obs_steps=1, horizon=HORIZON, n_action_steps=HORIZON),
+        horizon=HorizonConfig(n_obs_steps=1, horizon=horizon, n_action_steps=horizon),
         train=TrainConfig(batch_size=128, lr=2e-3, warmup_steps=50, num_steps=400 if fast else 1500),
         name="toy-fast" if fast else "toy")
 
@@ -168,14 +193,53 @@ def sample_paths(result: ToyResult, obs: np.ndarray, seed: int = 0, return_path:
 
 
 def sample_single_steps(result: ToyResult, obs: np.ndarray, seed: int = 0, **kw) -> np.ndarray:
-    """A policy that commits to one waypoint at a time: waypoint i comes from its own fresh sample.
+    """The open-loop worst case for single steps: waypoint i comes from its own independent sample.
 
-    For each row of obs, draw 16 independent chunks and keep waypoint i of chunk i. At a bimodal
-    observation each waypoint picks a side on its own, so the path zig-zags between the modes.
+    For each row of obs, draw 16 independent chunks, all for the start observation, and keep waypoint
+    i of chunk i. Nothing is observed on the way (for a policy that re-plans, see :func:`closed_loop`).
+    At a bimodal observation each waypoint picks a side on its own, so the path zig-zags between the modes.
     """
     n = len(obs)
     chunks = sample_paths(result, np.repeat(obs, HORIZON, axis=0), seed=seed, **kw).reshape(n, HORIZON, HORIZON, 2)
     return chunks[:, np.arange(HORIZON), np.arange(HORIZON)]
+
+
+def fixed_noise_sides(result: ToyResult, obs: np.ndarray, n_starts: int = 10, n_runs: int = 20,
+                      seed: int = 0, **kw) -> np.ndarray:
+    """Where samples that share their starting noise A^K land: (n_starts, n_runs) of -1 / 0 / +1.
+
+    Draws ``n_starts`` A^K and runs the sampler ``n_runs`` times from each, at one observation
+    ``obs`` (2,). Each run gets its own noise for the steps (DDPM, or DDIM with eta > 0); DDIM with
+    eta = 0 uses none, so every row is constant.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    a_k = torch.randn(n_starts, HORIZON, 2, generator=gen).repeat_interleave(n_runs, dim=0)
+    cond = result.obs_norm.normalize(torch.as_tensor(np.tile(obs, (len(a_k), 1)), dtype=torch.float32))
+    x = result.model.sample(cond, noise=a_k, generator=gen, **kw)
+    return classify(result.act_norm.unnormalize(x).numpy()).reshape(n_starts, n_runs)
+
+
+def replan_demos(paths: np.ndarray, horizon: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """The closed-loop variant's training pairs: obs = the position at waypoint i (N * 15, 2), action =
+    the next ``horizon`` waypoints i+1 .. i+horizon (N * 15, horizon, 2), padded past the goal by
+    repeating it (as the sequence sampler pads at an episode's end)."""
+    padded = np.concatenate([paths, np.repeat(paths[:, -1:], horizon, axis=1)], axis=1)
+    obs = paths[:, :-1].reshape(-1, 2)
+    chunks = np.stack([padded[:, i + 1:i + 1 + horizon] for i in range(HORIZON - 1)], axis=1)
+    return obs, chunks.reshape(-1, horizon, 2)
+
+
+def closed_loop(result: ToyResult, starts: np.ndarray, n_action_steps: int = 1, seed: int = 0,
+                **kw) -> np.ndarray:
+    """Drive a :func:`replan_demos` model from starts (N, 2): sample a chunk at the current position,
+    execute its first ``n_action_steps`` waypoints, re-plan; returns the executed paths (N, 16, 2)."""
+    if not 1 <= n_action_steps <= result.model.horizon:
+        raise ValueError(f"n_action_steps must be in [1, T_p={result.model.horizon}], got {n_action_steps}")
+    executed = [np.asarray(starts, dtype=np.float32)]
+    while len(executed) < HORIZON:
+        chunk = sample_paths(result, executed[-1], seed=seed + len(executed), **kw)
+        executed.extend(chunk[:, i] for i in range(min(n_action_steps, HORIZON - len(executed))))
+    return np.stack(executed, axis=1)
 
 
 def plot_paths(ax, paths: np.ndarray, title: str = "", color: str | None = None, alpha: float = 0.3,
@@ -195,3 +259,62 @@ def plot_paths(ax, paths: np.ndarray, title: str = "", color: str | None = None,
     ax.set_title(f"{title}\nleft {s['left']:.0%}  right {s['right']:.0%}  hit {s['gap']:.0%}", fontsize=9)
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+def draw_unet(ax, net, horizon: int = HORIZON):
+    """Draw a ConditionalUnet1D as a U on a matplotlib Axes: down path, mid, up path, skips, FiLM.
+
+    Channels and lengths are read from ``net``, so the figure is of the network that was built.
+    """
+    from matplotlib.patches import FancyBboxPatch
+
+    def box(x, y, text, fc, w=2.3):
+        ax.add_patch(FancyBboxPatch((x - w / 2, y - 0.32), w, 0.64, boxstyle="round,pad=0.04", fc=fc, ec="0.3"))
+        ax.text(x, y, text, ha="center", va="center", fontsize=7)
+
+    def arrow(a, b, **kw):
+        ax.annotate("", b, a, arrowprops=dict(arrowstyle="->", color=kw.pop("color", "0.2"), **kw))
+
+    def chans(level):  # (in, out) channels of a level's first residual block
+        conv = level[0].blocks[0].block[0]
+        return conv.in_channels, conv.out_channels
+
+    n, film = len(net.down_modules), []
+    box(0, 1.3, f"noisy $A^k$ (B, {horizon}, {net.input_dim})", "white")
+    arrow((0, 0.95), (0, 0.4))
+    for i, level in enumerate(net.down_modules):          # down path: left column, one row per level
+        c_in, c_out = chans(level)
+        box(0, -1.4 * i, f"2 ResBlocks {c_in}->{c_out}\nlength {horizon >> i}", "#cfe2f3")
+        film.append((0, -1.4 * i))
+        if i < n - 1:
+            arrow((0, -1.4 * i - 0.36), (0, -1.4 * (i + 1) + 0.36))
+            ax.text(0.1, -1.4 * i - 0.7, "conv, stride 2", fontsize=6)
+    mid_y, mid_c = -1.4 * n, net.mid_modules[0].out_channels
+    box(2.5, mid_y, f"mid: 2 ResBlocks {mid_c}->{mid_c}\nlength {horizon >> (n - 1)}", "#d9ead3")
+    film.append((2.5, mid_y))
+    arrow((0, -1.4 * (n - 1) - 0.36), (1.3, mid_y))
+    prev = (2.5 + 1.2, mid_y)
+    for j, level in enumerate(net.up_modules):            # up path: right column, skip from the same row
+        row = n - 1 - j
+        c_in, c_out = chans(level)
+        box(5, -1.4 * row, f"concat skip, 2 ResBlocks\n{c_in}->{c_out}, length {horizon >> row}", "#fce5cd")
+        film.append((5, -1.4 * row))
+        arrow(prev, (5, -1.4 * row - 0.36))
+        arrow((1.15, -1.4 * row), (3.85, -1.4 * row), color="tab:purple", ls="--")
+        ax.text(2.5, -1.4 * row + 0.08, "skip", color="tab:purple", fontsize=6, ha="center")
+        prev = (5, -1.4 * row + 0.36)
+        ax.text(5.1, -1.4 * row + 0.62, "transposed conv, x2", fontsize=6)
+    ax.plot([1.15, 3.85], [0, 0], ":", color="0.6")
+    ax.text(2.5, 0.08, "first skip: not used (as in the reference)", color="0.5", fontsize=6, ha="center")
+    box(5, 0, "final conv block\n+ 1x1 conv", "#fce5cd")
+    arrow(prev, (5, -0.36))
+    box(5, 1.3, f"predicted noise (B, {horizon}, {net.input_dim})", "white")
+    arrow((5, 0.36), (5, 0.95))
+    cond_dim = net.mid_modules[0].cond_encoder[1].in_features
+    box(2.5, 2.6, f"condition [step embedding of k, obs] ({cond_dim})\nper block: Linear -> FiLM "
+        + ("scale and bias" if net.mid_modules[0].cond_predict_scale else "bias only"), "#fff2cc", w=4.4)
+    for x, y in film:
+        arrow((2.5, 2.25), (x + (0.4 if x < 2.5 else -0.4 if x > 2.5 else 0), y + 0.34), color="goldenrod", lw=0.6, alpha=0.7)
+    ax.set_xlim(-1.5, 6.5)
+    ax.set_ylim(-1.4 * n - 0.7, 3.1)
+    ax.axis("off")

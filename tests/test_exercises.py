@@ -33,8 +33,9 @@ def test_each_notebook_ends_with_exercises_and_questions(path):
     assert 3 <= len(ids) <= 5, f"{path.name}: {len(ids)} exercises registered in dp_lab/exercises.py, want 3-5"
     md = text(path, "markdown")
     flat = " ".join(md.split())   # markdown wraps lines where it likes; the rendered text is what counts
-    assert "## Exercises" in md and "## Questions" in md, f"{path.name} needs '## Exercises' and '## Questions'"
-    questions = re.findall(r"^\d+\. ", md.split("## Questions", 1)[1], flags=re.M)
+    heading = next((h for h in ("## Questions", "## Questionnaire") if h in md), None)
+    assert "## Exercises" in md and heading, f"{path.name} needs '## Exercises' and '## Questions'"
+    questions = re.findall(r"^\d+\. ", md.split(heading, 1)[1], flags=re.M)
     assert len(questions) >= 5, f"{path.name}: {len(questions)} questions, want at least 5"
     for i in ids:
         assert exercises.stated(i) in flat, f"{path.name} must state exercise {i}'s range as '{exercises.stated(i)}'"
