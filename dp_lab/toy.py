@@ -105,7 +105,7 @@ def ideal_path_error(paths: np.ndarray, obs: np.ndarray) -> float:
 
 def toy_config(fast: bool = False, horizon: int = HORIZON) -> Config:
     """The toy's preset: a small U-Net; ``fast`` shrinks training for CI. ``horizon`` is T_p (16 for
-    whole paths; the closed-loop variant predicts 8 waypoints ahead)."""
+    whole paths; the notebook's closed-loop variant predicts 4 waypoints ahead)."""
     return Config(
         unet=UnetConfig(down_dims=(32, 64), diffusion_step_embed_dim=64),
         scheduler=SchedulerConfig(num_train_timesteps=100, sampler="ddim", num_inference_steps=10),
@@ -219,7 +219,7 @@ def fixed_noise_sides(result: ToyResult, obs: np.ndarray, n_starts: int = 10, n_
     return classify(result.act_norm.unnormalize(x).numpy()).reshape(n_starts, n_runs)
 
 
-def replan_demos(paths: np.ndarray, horizon: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def replan_demos(paths: np.ndarray, horizon: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """The closed-loop variant's training pairs: obs = the position at waypoint i (N * 15, 2), action =
     the next ``horizon`` waypoints i+1 .. i+horizon (N * 15, horizon, 2), padded past the goal by
     repeating it (as the sequence sampler pads at an episode's end)."""
@@ -313,8 +313,9 @@ def draw_unet(ax, net, horizon: int = HORIZON):
     cond_dim = net.mid_modules[0].cond_encoder[1].in_features
     box(2.5, 2.6, f"condition [step embedding of k, obs] ({cond_dim})\nper block: Linear -> FiLM "
         + ("scale and bias" if net.mid_modules[0].cond_predict_scale else "bias only"), "#fff2cc", w=4.4)
-    for x, y in film:
-        arrow((2.5, 2.25), (x + (0.4 if x < 2.5 else -0.4 if x > 2.5 else 0), y + 0.34), color="goldenrod", lw=0.6, alpha=0.7)
+    for x, y in film:  # the condition enters every residual block
+        dx = 0.4 if x < 2.5 else -0.4 if x > 2.5 else 0
+        arrow((2.5, 2.25), (x + dx, y + 0.34), color="goldenrod", lw=0.6, alpha=0.7)
     ax.set_xlim(-1.5, 6.5)
     ax.set_ylim(-1.4 * n - 0.7, 3.1)
     ax.axis("off")

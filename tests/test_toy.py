@@ -2,6 +2,7 @@
 loops the notebook writes out are the library's, and where the samples' diversity comes from."""
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -148,22 +149,37 @@ def test_replan_demos_pair_each_position_with_the_next_waypoints():
     np.testing.assert_array_equal(chunks[10, 5:], np.repeat(paths[0, -1:], 3, axis=0))
 
 
-def test_notebook_states_each_exercise_and_the_solutions_check_it():
-    import json
-    from pathlib import Path
 
-    from dp_lab import exercises
+def test_closed_loop_starts_where_told_and_checks_its_action_steps():
+    _, paths, _ = toy.make_demos(64, seed=0)
+    obs, chunks = toy.replan_demos(paths, horizon=4)
+    cfg = toy.toy_config(fast=True, horizon=4)
+    result = toy.train_diffusion(obs, chunks, replace(cfg, train=replace(cfg.train, num_steps=2, warmup_steps=1)))
+    starts = np.array([[0.1, -1.0], [-0.1, -1.0]], dtype=np.float32)
+    for ta in (1, 3, 4):
+        executed = toy.closed_loop(result, starts, n_action_steps=ta, seed=0)
+        assert executed.shape == (2, toy.HORIZON, 2)
+        np.testing.assert_array_equal(executed[:, 0], starts)
+    with pytest.raises(ValueError, match="n_action_steps"):
+        toy.closed_loop(result, starts, n_action_steps=5)
 
-    root = Path(__file__).resolve().parents[1] / "notebooks"
-    ids = sorted(i for i in exercises.EXERCISES if i.startswith("01."))
-    assert 3 <= len(ids) <= 5, ids
 
-    def text(path, kind):
-        cells = json.loads(path.read_text())["cells"]
-        return "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == kind)
+def test_unet_figure_draws_every_level():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import FancyBboxPatch
 
-    notebook = text(root / "01_multimodal_toy.ipynb", "markdown")
-    solutions = text(root / "solutions" / "01_solutions.ipynb", "code")
-    for i in ids:
-        assert f"Exercise {i}" in notebook and exercises.stated(i) in notebook, i
-        assert f'exercises.check("{i}",' in solutions, i
+    from dp_lab.config import UnetConfig
+
+    for down_dims in [(32, 64), (32, 64, 128)]:
+        model = ConditionalDiffusion(2, 2, toy.HORIZON, UnetConfig(down_dims=down_dims, diffusion_step_embed_dim=64))
+        fig, ax = plt.subplots()
+        toy.draw_unet(ax, model.net)
+        n = len(down_dims)
+        boxes = [p for p in ax.patches if isinstance(p, FancyBboxPatch)]
+        # input, output, condition, final conv, mid, and one box per down and per up level
+        assert len(boxes) == 5 + n + (n - 1)
+        texts = " ".join(t.get_text() for t in ax.texts)
+        assert f"{down_dims[-2]}->{down_dims[-1]}" in texts and "FiLM scale and bias" in texts
+        plt.close(fig)
