@@ -25,8 +25,18 @@ TINY = ["train.num_steps=4", "train.batch_size=16", "train.warmup_steps=1", "tra
 
 
 @pytest.fixture(scope="module")
-def buf():
-    return ReplayBuffer.open(SAMPLE / "image.zarr")
+def sample_zarr(tmp_path_factory):
+    """The shipped image sample as a replay buffer, built here: a clean clone ships only the hdf5."""
+    from dp_lab.data.robosuite_io import hdf5_to_zarr
+
+    out = tmp_path_factory.mktemp("sample") / "image.zarr"
+    hdf5_to_zarr(SAMPLE / "image.hdf5", out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def buf(sample_zarr):
+    return ReplayBuffer.open(sample_zarr)
 
 
 def test_max_episodes_trains_on_the_first_n_and_val_ratio_0_holds_out_nothing(buf):
@@ -64,10 +74,10 @@ def test_summarise_pools_seeds_with_a_wilson_interval():
     assert cells[0]["ci95"] == list(wilson_interval(10, 20)) and cells[0]["train_minutes"] == [1.0, 1.0]
 
 
-def test_data_study_runs_every_cell_and_reads_finished_cells_back(tmp_path, monkeypatch):
+def test_data_study_runs_every_cell_and_reads_finished_cells_back(tmp_path, monkeypatch, sample_zarr):
     import dp_lab.data_study as ds
 
-    monkeypatch.setattr(ds, "prepare_data", lambda work, noise, n, cams, **kw: SAMPLE / "image.zarr")
+    monkeypatch.setattr(ds, "prepare_data", lambda work, noise, n, cams, **kw: sample_zarr)
     out = ds.data_study("lift_lowdim", demos=(3, 2), noises=(0.2,), seeds=(0,), episodes=1, work=tmp_path,
                         overrides=TINY + ["data.image_cache_mib=0"], max_steps=5, progress=False)
     assert [r["n_demos"] for r in out["rows"]] == [2, 3]
@@ -98,9 +108,9 @@ def test_study_command_bad_input_is_one_line_before_work(tmp_path, args, says):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_memory_loading_every_frame_costs_what_it_holds_and_streaming_does_not():
+def test_memory_loading_every_frame_costs_what_it_holds_and_streaming_does_not(sample_zarr):
     held = memory.load_all_frames(SAMPLE / "image.hdf5", CAMS)
-    steps = int(ReplayBuffer.open(SAMPLE / "image.zarr").episode_ends[-1])
+    steps = int(ReplayBuffer.open(sample_zarr).episode_ends[-1])
     for a in held.values():
         assert a.shape == (steps, 3, 84, 84) and a.dtype == np.float32 and 0 <= a.min() and a.max() <= 1
     assert sum(a.nbytes for a in held.values()) == steps * memory.bytes_per_step(84)
@@ -110,7 +120,7 @@ def test_memory_loading_every_frame_costs_what_it_holds_and_streaming_does_not()
     assert load["result"] == steps * memory.bytes_per_step(84)
     # the loaded frames (45 MiB) are in the peak, counted from after the imports
     assert load["extra_mib"] > load["result"] / 2**20 and load["peak_mib"] > load["start_mib"]
-    stream = memory.peak_rss_mib("stream", SAMPLE / "image.zarr", CAMS)
+    stream = memory.peak_rss_mib("stream", sample_zarr, CAMS)
     assert stream["result"] == 640 and stream["extra_mib"] < load["extra_mib"]
     with pytest.raises(ValueError, match="how must be"):
         memory.peak_rss_mib("baseline", SAMPLE / "image.hdf5", CAMS)
