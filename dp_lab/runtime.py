@@ -7,7 +7,7 @@ The README's numbers come from full runs (the variable unset).
 import os
 import sys
 
-__all__ = ["FAST", "is_fast", "shipped", "output_dir", "REPO_URL"]
+__all__ = ["FAST", "is_fast", "shipped", "output_dir", "pool_map", "REPO_URL"]
 
 # Where the course lives. Every Colab badge and install cell uses this address; to move the course,
 # run `python tools/set_repo.py https://github.com/<owner>/<name>`, which rewrites them all (a test
@@ -88,3 +88,49 @@ def output_dir(name: str, drive: bool = False):
     out = base / (f"{name}_fast" if is_fast() else name)
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def pool_map(fn, jobs, workers: int, initializer=None, initargs: tuple = (), look_ahead: int = 2):
+    """``fn(job)`` for every job, in order, over ``workers`` fresh (spawned) processes.
+
+    At most ``look_ahead * workers`` jobs are in flight, so memory stays flat however many there are.
+    If a worker process dies (``BrokenProcessPool``: a kill, a crash in native rendering code), the
+    pool is started again once and every job not yet returned is run again; a second death raises.
+    An exception raised by ``fn`` itself is not retried: it is the job's own error. ``fn`` and
+    ``initializer`` must be importable module-level functions (they are sent to spawned processes).
+    """
+    import collections
+    import concurrent.futures
+    import multiprocessing
+    import warnings
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = multiprocessing.get_context("spawn")  # fresh processes: no GL context crosses a fork
+    jobs = iter(jobs)
+    queue: collections.deque = collections.deque()  # [job, future]: taken from jobs, not yet returned
+    for attempt in (1, 2):
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=initializer,
+                                                    initargs=initargs) as pool:
+            try:
+                for item in queue:   # after a restart: everything the dead pool had not returned
+                    item[1] = pool.submit(fn, item[0])
+                for job in jobs:
+                    queue.append([job, None])   # queued before submit, which a broken pool refuses
+                    queue[-1][1] = pool.submit(fn, job)
+                    while len(queue) > look_ahead * workers:
+                        yield queue[0][1].result()
+                        queue.popleft()
+                while queue:
+                    yield queue[0][1].result()
+                    queue.popleft()
+                return
+            except BrokenProcessPool:
+                if attempt == 2:
+                    raise
+                warnings.warn(f"a worker process died; starting the pool again and re-running "
+                              f"{len(queue)} unfinished job(s)", RuntimeWarning, stacklevel=2)
+            except BaseException:
+                for _, fut in queue:
+                    if fut is not None:
+                        fut.cancel()
+                raise

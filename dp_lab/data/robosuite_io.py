@@ -41,12 +41,10 @@ A demo recorded by hand with robosuite's keyboard teleop goes through unchanged:
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import datetime
 import io
 import json
-import multiprocessing
 import os
 import re
 import shutil
@@ -447,21 +445,11 @@ def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int, fast
         finally:
             _WORKER.pop("env").close()
         return
-    ctx = multiprocessing.get_context("spawn")  # fresh processes: no GL context crosses a fork
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                                                initargs=(env_args, cams, h, w, fast_render, True)) as pool:
-        pending = []
-        try:
-            for job in jobs:
-                pending.append(pool.submit(_render_demo, job))
-                while len(pending) > 2 * workers:  # bounded look-ahead keeps memory flat
-                    yield pending.pop(0).result()
-            while pending:
-                yield pending.pop(0).result()
-        except BaseException:
-            for p in pending:
-                p.cancel()
-            raise
+    from ..runtime import pool_map
+
+    # a worker that dies (seen once, mid-study, with no OOM) restarts the pool once: see pool_map
+    yield from pool_map(_render_demo, jobs, workers, initializer=_worker_init,
+                        initargs=(env_args, cams, h, w, fast_render, True))
 
 
 def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", done_mode: int = 2,
