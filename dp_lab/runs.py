@@ -81,13 +81,16 @@ def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, 
 
 def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
     """Refuse to resume a checkpoint of another config, naming every field that differs."""
+    from .config import Config
+
     old, new = ckpt["config"], cfg.to_dict()
-    diff = []
+    defaults = Config().to_dict()   # a field newer than the checkpoint counts as its default, which keeps
+    diff = []                       # the old behaviour (e.g. data.max_episodes = 0: every episode)
     for part, fields_ in new.items():
         if not isinstance(fields_, dict):
             continue
         for f, v in fields_.items():
-            was = old.get(part, {}).get(f) if isinstance(old.get(part), dict) else None
+            was = old.get(part, {}).get(f, defaults[part][f]) if isinstance(old.get(part), dict) else None
             if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
                 diff.append(f"{part}.{f} was {was!r}, now {v!r}")
     if diff:

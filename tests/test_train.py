@@ -142,6 +142,20 @@ def test_resume_with_another_config_is_refused(buffer_path, tmp_path):
         train(other, buffer_path, tmp_path / "run", progress=False)
 
 
+def test_a_checkpoint_older_than_a_config_field_resumes_at_its_default(buffer_path, tmp_path):
+    """A run saved before a field existed (data.max_episodes came later) resumes when the field is at its
+    default, which is the old behaviour; set to anything else it is another config."""
+    train(tiny(), buffer_path, tmp_path / "run", progress=False, stop_at=3)
+    path = tmp_path / "run" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    del ckpt["config"]["data"]["max_episodes"]
+    torch.save(ckpt, path)
+    assert train(tiny(), buffer_path, tmp_path / "run", progress=False)["steps"] == 6
+    torch.save(ckpt, path)
+    with pytest.raises(ValueError, match="data.max_episodes was 0, now 2"):
+        train(with_overrides(tiny(), ["data.max_episodes=2"]), buffer_path, tmp_path / "run", progress=False)
+
+
 def test_checkpoint_on_data_of_other_shapes_is_refused(buffer_path, tmp_path):
     train(tiny(), buffer_path, tmp_path / "run", progress=False)
     policy = load_policy(tmp_path / "run" / "checkpoint.pt")
