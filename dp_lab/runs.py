@@ -90,7 +90,7 @@ def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
         if not isinstance(fields_, dict):
             continue
         for f, v in fields_.items():
-            was = old.get(part, {}).get(f, defaults[part][f]) if isinstance(old.get(part), dict) else None
+            was = (old.get(part) if isinstance(old.get(part), dict) else {}).get(f, defaults[part][f])
             if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
                 diff.append(f"{part}.{f} was {was!r}, now {v!r}")
     if diff:

@@ -1,7 +1,10 @@
-"""Run-time switches read from the environment, in one place.
+"""How dp_lab runs: switches read from the environment, shipped files and output folders, threads
+and worker processes, in one place.
 
 ``DP_LAB_FAST=1`` shrinks epochs, steps and episodes so every notebook runs in seconds under CI.
-The README's numbers come from full runs (the variable unset).
+The README's numbers come from full runs (the variable unset). :func:`torch_threads` sets torch's
+thread count for a block; :func:`pool_map` spreads jobs over spawned processes and survives one
+dead worker.
 """
 
 import os
