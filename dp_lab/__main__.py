@@ -6,7 +6,7 @@ Commands, in the order of the data path:
     states-to-obs  robomimic's dataset_states_to_obs: render cameras and low-dim obs from states
     to-zarr        robomimic-style image hdf5 -> compressed zarr replay buffer
     train, eval, export   a policy from a dataset; its success rate on unseen episodes; a small copy
-    study          horizon / steps / modes: the studies of notebook 04 (dp_lab.studies), JSON and a plot
+    study          horizon / steps / modes (notebook 04), data (03), film (01): JSON and a plot
     quickstart     the course's main job, end to end
 
 Every command checks its outputs before its work and never replaces what dp_lab did not make
@@ -177,6 +177,8 @@ def cmd_study(a: argparse.Namespace) -> int:
         raise ValueError(f"--plot {a.plot}: the plot is written as a .png")
     if a.which == "data":
         return _study_data(a)
+    if a.which == "film":
+        return _study_film(a)
     if not a.checkpoint:
         raise ValueError(f"study {a.which} needs --checkpoint: the policy it studies")
     if a.which == "modes" and not a.dataset:
@@ -213,6 +215,22 @@ def cmd_study(a: argparse.Namespace) -> int:
     for r in rows:
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()
                if not isinstance(v, list) or k in ("ci95", "demo_turns", "rollout_turns")})
+    print(f"json: {a.json}\nplot: {a.plot}")
+    return 0
+
+
+def _study_film(a: argparse.Namespace) -> int:
+    import shlex
+
+    from . import FAST, safety, viz
+    from .toy_study import film_study
+    json_out = safety.Output(a.json, "study", a.overwrite)
+    plot_out = safety.Output(a.plot, "plot", a.overwrite)
+    safety.ready(json_out, plot_out)
+    out = {"study": "film", "command": "python -m dp_lab " + shlex.join(sys.argv[1:]),
+           **film_study(a.seeds, fast=FAST)}
+    safety.write_json(json_out, out)
+    safety.save_figure(plot_out, viz.plot_film_study(out), dpi=120, bbox_inches="tight")
     print(f"json: {a.json}\nplot: {a.plot}")
     return 0
 
@@ -356,8 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
              "modes: sampled chunks at a start where the demos disagree, next to an MSE-regression baseline; "
              "data: train --config on the first N demos for each --demos, --noise and --seeds, and evaluate "
              "each policy on the evaluation seeds (dp_lab.data_study). horizon, steps and modes use the study "
-             "seeds (from 2,000,000), apart from training and evaluation seeds.")
-    c.add_argument("which", choices=["horizon", "steps", "modes", "data"])
+             "seeds (from 2,000,000), apart from training and evaluation seeds. film: notebook 01's toy with "
+             "FiLM and with the bias alone, for each --seeds (dp_lab.toy_study; DP_LAB_FAST=1 shortens it).")
+    c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film"])
     c.add_argument("--checkpoint", default=None, help="horizon, steps, modes: the policy studied")
     c.add_argument("--episodes", type=_int(1, 100_000), default=20, help="episodes per setting")
     c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the study seeds "
@@ -368,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="data: numbers of demos")
     c.add_argument("--noise", type=_float(0, 1), nargs="+", default=[0.0, 0.2],
                    help="data: DART-style action noise (std in normalised action units) of the recorded demos")
-    c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data: training seeds per cell")
+    c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data: training seeds per cell; film: training seeds")
     c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="data: config overrides for every cell")
     c.add_argument("--work", default="outputs/data_study", help="data: where the demos, buffers and runs go "
                    "(a rerun reads back the cells that finished)")

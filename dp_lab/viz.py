@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["image_grid", "plot_horizons", "plot_compression", "plot_metrics", "plot_study", "plot_modes",
-           "plot_chunks", "plot_failure_phases", "plot_workspace"]
+           "plot_chunks", "plot_failure_phases", "plot_workspace", "plot_data_study", "plot_film_study"]
 
 
 def image_grid(images, ncols: int = 5, titles=None, size: float = 1.8):
@@ -292,3 +292,20 @@ def plot_data_study(results: list[dict], ax=None):
     ax.legend(fontsize=7, loc="lower right")
     ax.figure.tight_layout()
     return ax.figure
+
+
+def plot_film_study(result: dict):
+    """The toy's FiLM ablation (:mod:`dp_lab.toy_study`): per training seed, each variant's distance
+    from its closed-loop paths to the nearest demo (lower: closer to what was demonstrated)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.5, 2.8))
+    for k, (film, label) in enumerate([(True, "FiLM, scale and bias"), (False, "bias only")]):
+        rows = [r for r in result["rows"] if r["film"] == film]
+        ax.bar(np.arange(len(rows)) + 0.38 * k, [r["nearest_demo"] for r in rows], width=0.36, label=label)
+    ax.set_xticks(np.arange(len(result["seeds"])) + 0.19, [f"seed {s}" for s in result["seeds"]])
+    ax.set_ylabel("distance to nearest demo")
+    ax.set_title("toy, closed loop from 100 new starts", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
