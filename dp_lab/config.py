@@ -1,8 +1,10 @@
 """Typed configs and named presets. One design for the whole course.
 
-A run is described by one :class:`Config` made of four parts:
+A run is described by one :class:`Config` made of these parts:
 
+* :class:`ModelConfig`     which denoising network: the CNN (``"unet"``) or the transformer;
 * :class:`UnetConfig`      the ConditionalUnet1D's size;
+* :class:`TransformerConfig` the TransformerForDiffusion's size, dropout and weight decay;
 * :class:`SchedulerConfig` the noise schedule and how to sample at evaluation;
 * :class:`HorizonConfig`   T_o, T_p, T_a (see the timeline below);
 * :class:`TrainConfig`     the optimiser, EMA and loop settings;
@@ -35,7 +37,7 @@ from typing import Any
 
 from .schedulers import BETA_SCHEDULES, PREDICTION_TYPES
 
-__all__ = ["UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig", "ObsConfig", "DataConfig", "Config",
+__all__ = ["ModelConfig", "TransformerConfig", "UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig", "ObsConfig", "DataConfig", "Config",
            "PRESETS", "get_preset", "with_overrides", "replace"]
 
 
@@ -82,6 +84,49 @@ def _at_most(obj, caps: dict) -> None:
         v = getattr(obj, name)
         for x in (v if isinstance(v, tuple) else (v,)):
             _require(x <= cap, f"{type(obj).__name__}.{name}", f"{x} is over the cap of {cap}")
+
+
+BACKBONES = ("unet", "transformer")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    backbone: str = "unet"     # the denoising network: "unet" (ConditionalUnet1D) or "transformer" (DP-T)
+
+    def __post_init__(self):
+        _check_types(self)
+        _require(self.backbone in BACKBONES, "ModelConfig.backbone", f"{self.backbone!r} is not one of {BACKBONES}")
+
+
+@dataclass(frozen=True)
+class TransformerConfig:
+    """TransformerForDiffusion (DP-T). Defaults are the paper's network (8,972,295 parameters at D_a = 7,
+    T_p = 16, T_o = 2, 38 obs features a step)."""
+    n_layer: int = 8               # decoder layers
+    n_head: int = 4                # attention heads
+    n_emb: int = 256               # token width
+    p_drop_emb: float = 0.0        # dropout on the token embeddings
+    p_drop_attn: float = 0.3       # dropout in attention and the MLPs
+    causal_attn: bool = True       # action token t sees tokens <= t, and observations up to t
+    n_cond_layers: int = 0         # 0: an MLP over the condition tokens; > 0: a transformer encoder
+    weight_decay: float = 1e-3     # AdamW decay of its Linear and attention weights (the paper's);
+                                   # its biases, LayerNorms and position embeddings never decay
+
+    def __post_init__(self):
+        _check_types(self)
+        _at_most(self, {"n_layer": 64, "n_head": 64, "n_emb": 8192, "n_cond_layers": 64, "weight_decay": 10.0})
+        for name in ("n_layer", "n_head", "n_emb"):
+            _require(getattr(self, name) >= 1, f"TransformerConfig.{name}", "must be >= 1")
+        _require(self.n_emb % self.n_head == 0, "TransformerConfig.n_emb",
+                 f"{self.n_emb} must be divisible by n_head={self.n_head}")
+        for name in ("p_drop_emb", "p_drop_attn"):
+            _require(0 <= getattr(self, name) < 1, f"TransformerConfig.{name}", "must be in [0, 1)")
+        _require(self.n_cond_layers >= 0, "TransformerConfig.n_cond_layers", "must be >= 0")
+        _require(self.weight_decay >= 0, "TransformerConfig.weight_decay", "must be >= 0")
+
+    def net_kwargs(self) -> dict:
+        return dict(n_layer=self.n_layer, n_head=self.n_head, n_emb=self.n_emb, p_drop_emb=self.p_drop_emb,
+                    p_drop_attn=self.p_drop_attn, causal_attn=self.causal_attn, n_cond_layers=self.n_cond_layers)
 
 
 @dataclass(frozen=True)
@@ -238,7 +283,9 @@ class DataConfig:
 
 @dataclass(frozen=True)
 class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
     unet: UnetConfig = field(default_factory=UnetConfig)
+    transformer: TransformerConfig = field(default_factory=TransformerConfig)
     scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -266,7 +313,8 @@ class Config:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Config":
-        parts = {"unet": UnetConfig, "scheduler": SchedulerConfig, "horizon": HorizonConfig, "train": TrainConfig,
+        parts = {"model": ModelConfig, "unet": UnetConfig, "transformer": TransformerConfig,
+                 "scheduler": SchedulerConfig, "horizon": HorizonConfig, "train": TrainConfig,
                  "obs": ObsConfig, "data": DataConfig}
         kwargs = {}
         for key, value in d.items():
@@ -314,6 +362,14 @@ PRESETS: dict[str, Config] = {
                           obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
                           train=TrainConfig(batch_size=64, num_steps=6000, warmup_steps=100),
                           data=DataConfig(task="Stack"), name="stack_image"),
+    # Lift from low-dim obs with the transformer (DP-T) in place of the U-Net: a network of about the
+    # lift_lowdim U-Net's size (4 layers of width 128: 1.2M parameters against 1.4M), with the paper's
+    # DP-T optimiser (betas 0.9/0.95, weight decay 1e-3 on its Linear and attention weights only, the
+    # paper's attention dropout 0.3) and the same 2,000-step CPU budget and peak lr as lift_lowdim.
+    "lift_lowdim_transformer": Config(model=ModelConfig(backbone="transformer"),
+                                      transformer=TransformerConfig(n_layer=4, n_head=4, n_emb=128),
+                                      train=TrainConfig(num_steps=2000, betas=(0.9, 0.95)),
+                                      name="lift_lowdim_transformer"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
                     train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),

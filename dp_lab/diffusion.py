@@ -1,4 +1,4 @@
-"""Conditional action diffusion: the ConditionalUnet1D and a scheduler, on plain tensors.
+"""Conditional action diffusion: a denoising network and a scheduler, on plain tensors.
 
 This is the part of Diffusion Policy that knows nothing of robots or cameras. Given a condition
 vector (observation features) it learns p(A | cond) over action chunks A of shape (T_p, D_a),
@@ -16,6 +16,11 @@ Training (the loss the summer report quotes, DDPM Eq. 14)::
     L = || eps - eps_theta(A_k, k, cond) ||^2
 
 Sampling: A_K ~ N(0, I), then ``A_{k-1} = scheduler.step(eps_theta(A_k, k, cond), k, A_k)``.
+
+The network eps_theta is the CNN (``backbone="unet"``, :class:`~dp_lab.nets.unet1d.ConditionalUnet1D`,
+conditioned through FiLM on the flat cond) or the transformer (``backbone="transformer"``,
+:class:`~dp_lab.nets.transformer.TransformerForDiffusion`, which reads cond as T_o tokens of
+D_cond / T_o features each). Both take and return the same shapes, so nothing else changes.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import SchedulerConfig, UnetConfig
+from .config import BACKBONES, SchedulerConfig, TransformerConfig, UnetConfig
+from .nets.transformer import TransformerForDiffusion
 from .nets.unet1d import ConditionalUnet1D
 from .schedulers import DDPMScheduler, make_scheduler, randn
 
@@ -33,16 +39,34 @@ __all__ = ["ConditionalDiffusion"]
 
 class ConditionalDiffusion(nn.Module):
     def __init__(self, action_dim: int, cond_dim: int, horizon: int,
-                 unet: UnetConfig = UnetConfig(), scheduler: SchedulerConfig = SchedulerConfig()):
+                 unet: UnetConfig = UnetConfig(), scheduler: SchedulerConfig = SchedulerConfig(),
+                 backbone: str = "unet", transformer: TransformerConfig = TransformerConfig(), n_obs_steps: int = 1):
         super().__init__()
         self.action_dim, self.cond_dim, self.horizon = action_dim, cond_dim, horizon
         self.scheduler_config = scheduler
-        self.net = ConditionalUnet1D(
-            input_dim=action_dim, global_cond_dim=cond_dim,
-            diffusion_step_embed_dim=unet.diffusion_step_embed_dim, down_dims=unet.down_dims,
-            kernel_size=unet.kernel_size, n_groups=unet.n_groups, cond_predict_scale=unet.cond_predict_scale)
-        self.net.check_horizon(horizon)
+        self.backbone, self.transformer_config = backbone, transformer
+        if backbone == "unet":
+            self.net = ConditionalUnet1D(
+                input_dim=action_dim, global_cond_dim=cond_dim,
+                diffusion_step_embed_dim=unet.diffusion_step_embed_dim, down_dims=unet.down_dims,
+                kernel_size=unet.kernel_size, n_groups=unet.n_groups, cond_predict_scale=unet.cond_predict_scale)
+            self.net.check_horizon(horizon)
+        elif backbone == "transformer":
+            if cond_dim % n_obs_steps:
+                raise ValueError(f"transformer backbone: cond of {cond_dim} features is not T_o={n_obs_steps} "
+                                 "equal steps")
+            self.net = TransformerForDiffusion(action_dim, action_dim, horizon, n_obs_steps, cond_dim // n_obs_steps,
+                                               **transformer.net_kwargs())
+        else:
+            raise ValueError(f"backbone {backbone!r} is not one of {BACKBONES}")
         self.noise_scheduler = DDPMScheduler(**scheduler.scheduler_kwargs())
+
+    def optim_groups(self, weight_decay: float) -> list[dict]:
+        """AdamW parameter groups: the U-Net decays all its weights by ``weight_decay``; the transformer
+        uses its own decay on its Linear and attention weights, and none on the rest (the paper's)."""
+        if self.backbone == "transformer":
+            return self.net.optim_groups(self.transformer_config.weight_decay)
+        return [{"params": list(self.parameters()), "weight_decay": weight_decay}]
 
     def _check(self, action: torch.Tensor | None, cond: torch.Tensor) -> None:
         if cond.ndim != 2 or cond.shape[1] != self.cond_dim:

@@ -1,7 +1,7 @@
-"""DiffusionPolicy: observations in, action chunks out (Chi et al. 2023, the CNN-based variant).
+"""DiffusionPolicy: observations in, action chunks out (Chi et al. 2023; the CNN or the transformer).
 
     obs {key: (B, T_o, ...)}  --normalise low-dim / encode images-->  cond (B, T_o * D_feat)
-    cond --ConditionalDiffusion (U-Net + DDPM/DDIM)-->  normalised chunk (B, T_p, D_a)  --unnormalise-->
+    cond --ConditionalDiffusion (U-Net or transformer + DDPM/DDIM)-->  normalised chunk (B, T_p, D_a)  --unnormalise-->
     action_pred (B, T_p, D_a);  action = action_pred[:, T_o - 1 : T_o - 1 + T_a]
 
 The executed actions start at the last observed step (index T_o - 1 of the window), as in the
@@ -47,7 +47,19 @@ class DiffusionPolicy(nn.Module):
                             cfg.obs.image_feature_dim) for k in cfg.obs.image_keys})
         feat = sum(int(self.shapes[k]) for k in cfg.obs.lowdim_keys) + cfg.obs.image_feature_dim * len(cfg.obs.image_keys)
         self.diffusion = ConditionalDiffusion(self.action_dim, feat * self.n_obs_steps, self.horizon,
-                                              cfg.unet, cfg.scheduler)
+                                              cfg.unet, cfg.scheduler, backbone=cfg.model.backbone,
+                                              transformer=cfg.transformer, n_obs_steps=self.n_obs_steps)
+
+    def optim_groups(self, weight_decay: float) -> list[dict]:
+        """AdamW groups. The U-Net policy: one group, every parameter in module order (as before the
+        transformer came, so older checkpoints' optimiser states still resume). The transformer: its
+        two groups (ConditionalDiffusion.optim_groups), then the rest, the image encoders, with
+        ``weight_decay`` (TrainConfig.weight_decay, the reference's obs-encoder decay)."""
+        if self.cfg.model.backbone == "unet":
+            return [{"params": list(self.parameters()), "weight_decay": weight_decay}]
+        groups = self.diffusion.optim_groups(weight_decay)
+        rest = [p for p in self.parameters() if all(p is not q for g in groups for q in g["params"])]
+        return groups + ([{"params": rest, "weight_decay": weight_decay}] if rest else [])
 
     # -- normalisation ---------------------------------------------------------------------
     def fit_normalizers(self, data: dict) -> None:

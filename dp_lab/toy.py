@@ -110,7 +110,7 @@ def toy_config(fast: bool = False, horizon: int = HORIZON) -> Config:
         unet=UnetConfig(down_dims=(32, 64), diffusion_step_embed_dim=64),
         scheduler=SchedulerConfig(num_train_timesteps=100, sampler="ddim", num_inference_steps=10),
         horizon=HorizonConfig(n_obs_steps=1, horizon=horizon, n_action_steps=horizon),
-        train=TrainConfig(batch_size=128, lr=2e-3, warmup_steps=50, num_steps=400 if fast else 1500),
+        train=TrainConfig(batch_size=128, lr=2e-3, warmup_steps=50, num_steps=400 if fast else 1000),
         name="toy-fast" if fast else "toy")
 
 
@@ -146,8 +146,9 @@ def train_diffusion(obs: np.ndarray, paths: np.ndarray, cfg: Config, progress: b
     obs_norm, act_norm = MinMaxNormalizer.fit(obs), MinMaxNormalizer.fit(paths)
     o = obs_norm.normalize(torch.as_tensor(obs))
     a = act_norm.normalize(torch.as_tensor(paths))
-    model = ConditionalDiffusion(2, o.shape[1], cfg.horizon.horizon, cfg.unet, cfg.scheduler)
-    opt = make_optimizer(model.parameters(), cfg.train)
+    model = ConditionalDiffusion(2, o.shape[1], cfg.horizon.horizon, cfg.unet, cfg.scheduler,
+                                 backbone=cfg.model.backbone, transformer=cfg.transformer)
+    opt = make_optimizer(model.optim_groups(cfg.train.weight_decay), cfg.train)
     sched = make_lr_schedule(opt, cfg.train.warmup_steps, cfg.train.num_steps)
     ema = EMA(model, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
     losses = []

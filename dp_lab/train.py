@@ -16,9 +16,12 @@ __all__ = ["make_optimizer", "make_lr_schedule", "seed_everything"]
 
 
 def make_optimizer(params, cfg: TrainConfig) -> torch.optim.AdamW:
-    # fused=True runs the whole AdamW update as one kernel per dtype (same maths, fewer passes).
+    """AdamW over ``params``: tensors, or parameter groups ({"params": [...], "weight_decay": ...}, as
+    ``DiffusionPolicy.optim_groups`` gives) whose own weight decay overrides ``cfg.weight_decay``."""
     params = list(params)
-    fused = all(p.device.type in ("cpu", "cuda") for p in params)
+    tensors = [p for g in params for p in (g["params"] if isinstance(g, dict) else [g])]
+    # fused=True runs the whole AdamW update as one kernel per dtype (same maths, fewer passes).
+    fused = all(p.device.type in ("cpu", "cuda") for p in tensors)
     return torch.optim.AdamW(params, lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay, fused=fused)
 
 
@@ -159,8 +162,11 @@ def _index_batches(n: int, batch: int, seed: int, epoch: int, rank: int, world: 
 
 def _loader(dataset, batches, num_workers: int):
     from torch.utils.data import DataLoader
+    # its own generator: a DataLoader otherwise draws its workers' base seed from the global RNG, once
+    # per epoch, so a resumed run (a new loader mid-epoch) would shift the transformer's dropout masks
     return DataLoader(dataset, batch_sampler=list(batches), num_workers=num_workers,
-                      multiprocessing_context="spawn" if num_workers else None)
+                      multiprocessing_context="spawn" if num_workers else None,
+                      generator=torch.Generator().manual_seed(0))
 
 
 def _to(batch: dict, device) -> dict:
@@ -283,11 +289,11 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     if val_ids:   # checked too, though not fitted on
         episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, val_ids)
     policy.to(device)
-    opt = make_optimizer(policy.parameters(), tc)
+    opt = make_optimizer(policy.optim_groups(tc.weight_decay), tc)
     sched = make_lr_schedule(opt, tc.warmup_steps, tc.num_steps)
     ema = EMA(policy, power=tc.ema_power, max_value=tc.ema_max_decay)
     step, elapsed = 0, 0.0
-    resumed_noise = None
+    resumed_noise = resumed_torch_rng = None
 
     fingerprint = _fingerprint(buf)
     if ckpt is not None:
@@ -302,8 +308,7 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["lr_scheduler"])
         step, elapsed = int(ckpt["step"]), float(ckpt["meta"]["train_seconds"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        resumed_noise = ckpt["noise_rng"]
+        resumed_noise, resumed_torch_rng = ckpt["noise_rng"], ckpt["torch_rng"]
         if rank == 0:
             log(f"resuming from step {step} of {tc.num_steps} ({ckpt_path})")
 
@@ -359,6 +364,9 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     gen = torch.Generator().manual_seed(tc.seed * 7 + rank)  # diffusion noise and steps, crops
     if resumed_noise is not None:
         gen.set_state(resumed_noise)
+        # the global RNG (dropout: the transformer's) goes on from where the checkpoint left it, set here,
+        # after the set-up above has drawn what it draws in every run
+        torch.set_rng_state(resumed_torch_rng)
     recent: list[float] = []
     last: dict = {}
     t0 = _time.perf_counter() - elapsed

@@ -183,3 +183,27 @@ def test_unet_figure_draws_every_level():
         texts = " ".join(t.get_text() for t in ax.texts)
         assert f"{down_dims[-2]}->{down_dims[-1]}" in texts and "FiLM scale and bias" in texts
         plt.close(fig)
+
+
+def test_the_film_study_runs_and_its_shipped_result_backs_the_notebook():
+    """The study's rows (fast mode here), and the shipped full-size study that notebook 01 shows: FiLM's
+    closed-loop paths lie closer to the demos than the bias-only model's, for every training seed."""
+    import json
+    from pathlib import Path
+
+    from dp_lab import toy_study
+
+    out = toy_study.film_study(seeds=(0,), fast=True, progress=False)
+    assert [(r["seed"], r["film"]) for r in out["rows"]] == [(0, True), (0, False)]
+    for r in out["rows"]:
+        assert r["steps"] == toy_study.FAST_STEPS and 0 <= r["hit"] <= 1 and r["nearest_demo"] > 0
+        assert abs(r["left"] + r["right"] + r["hit"] - 1) < 1e-9
+    with pytest.raises(ValueError, match="distinct"):
+        toy_study.film_study(seeds=(1, 1), fast=True)
+    shipped = json.loads((Path(__file__).resolve().parents[1] / "data" / "studies" / "toy_film.json").read_text())
+    assert shipped["study"] == "film" and not shipped["fast"] and len(shipped["seeds"]) >= 2
+    assert shipped["command"].startswith("python -m dp_lab study film")
+    for seed in shipped["seeds"]:
+        film, bias = ({r["film"]: r for r in shipped["rows"] if r["seed"] == seed}[k] for k in (True, False))
+        assert film["steps"] == bias["steps"] == toy_study.FULL_STEPS
+        assert film["nearest_demo"] < bias["nearest_demo"] and film["final_loss"] < bias["final_loss"]
