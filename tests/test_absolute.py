@@ -1,0 +1,101 @@
+"""Absolute actions: the rotation 6D maps, and the replay check of the delta-to-absolute conversion."""
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from dp_lab.sim import absolute
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample" / "image.hdf5"
+
+
+def test_rotation_6d_round_trips_and_repairs_an_imperfect_prediction():
+    mats = Rotation.random(200, random_state=0).as_matrix()
+    six = absolute.rot6d_from_matrix(mats)
+    assert six.shape == (200, 6) and np.abs(six).max() <= 1 + 1e-12
+    np.testing.assert_allclose(absolute.matrix_from_rot6d(six), mats, atol=1e-12)
+    noisy = absolute.matrix_from_rot6d(six + np.random.default_rng(0).normal(0, 0.05, six.shape))
+    np.testing.assert_allclose(noisy @ np.swapaxes(noisy, -1, -2), np.broadcast_to(np.eye(3), noisy.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(noisy), 1, atol=1e-12)
+    env_actions = np.concatenate([np.random.default_rng(1).normal(size=(5, 8, 3)),
+                                  Rotation.random(40, random_state=1).as_rotvec().reshape(5, 8, 3),
+                                  np.ones((5, 8, 1))], axis=-1)
+    policy = absolute.to_policy_action(env_actions)
+    assert policy.shape == (5, 8, 10)
+    back = absolute.to_env_action(policy)
+    np.testing.assert_allclose(back[..., :3], env_actions[..., :3])
+    np.testing.assert_allclose(Rotation.from_rotvec(back[..., 3:6].reshape(-1, 3)).as_matrix(),
+                               Rotation.from_rotvec(env_actions[..., 3:6].reshape(-1, 3)).as_matrix(), atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def envs():
+    from dp_lab.sim.envs import make_env
+    delta, abs_env = make_env("Lift"), make_env("Lift", controller_configs=absolute.absolute_controller_config())
+    yield delta, abs_env
+    delta.close()
+    abs_env.close()
+
+
+def test_each_converted_action_moves_the_arm_as_its_delta_did(envs):
+    """From every recorded state, one step of the absolute action and one of the recorded delta land
+    the grip site in the same place: the conversion is the controller's own goal. (Both envs start
+    from a fresh reset and step through the same states in the same order, so their gripper
+    controllers, which keep state outside the sim's, agree too.)"""
+    delta_env, abs_env = envs
+    with h5py.File(SAMPLE, "r") as f:
+        g = f["data"]["demo_2"]
+        states, actions, xml = g["states"][()], g["actions"][()], g.attrs["model_file"]
+    from dp_lab.sim.envs import reset_from_xml
+
+    abs_actions = absolute.delta_to_absolute(delta_env, xml, states, actions)   # loads the demo's model
+    reset_from_xml(abs_env, xml)
+    gaps = []
+    for t in range(len(actions)):
+        ends = []
+        for env, action in ((delta_env, actions[t]), (abs_env, abs_actions[t])):
+            absolute.set_state(env, states[t])
+            ends.append(env.step(action)[0]["robot0_eef_pos"])
+        gaps.append(np.linalg.norm(ends[0] - ends[1]))
+    assert max(gaps) < 1e-6, (int(np.argmax(gaps)), max(gaps))
+
+
+def test_replaying_the_converted_actions_reproduces_the_recorded_demos(envs):
+    """Each shipped Lift demo, converted and replayed open loop in an absolute-mode env from its first
+    state, lifts the cube as the recording did, along the recorded grip-site path: within 1 cm at
+    every step and 2 mm on average. (The recording aimed its first step from a stale pose, see
+    absolute.set_state, so the replay starts a few millimetres apart and closes in.)"""
+    delta_env, abs_env = envs
+    with h5py.File(SAMPLE, "r") as f:
+        for name in sorted(f["data"], key=lambda k: int(k.split("_")[1])):
+            g = f["data"][name]
+            states, actions = g["states"][()], g["actions"][()]
+            recorded = g["obs"]["robot0_eef_pos"][()]
+            abs_actions = absolute.delta_to_absolute(delta_env, g.attrs["model_file"], states, actions)
+            assert abs_actions.shape == actions.shape
+            np.testing.assert_array_equal(abs_actions[:, 6], actions[:, 6])
+            out = absolute.replay_absolute(abs_env, g.attrs["model_file"], states[0], abs_actions)
+            gap = np.linalg.norm(out["eef_pos"][:len(recorded)] - recorded, axis=-1)
+            assert gap.max() < 0.01 and gap.mean() < 0.002, (name, gap.max(), gap.mean())
+            assert out["success"], name          # every shipped demo lifted its cube
+            # the naive integral of the deltas (5 cm a unit, from the first goal) is not the controller's
+            # goal: each delta starts from where the hand got to, not from the last goal, so it drifts
+            naive = abs_actions[0, :3] + np.cumsum(np.clip(actions[:, :3], -1, 1) * 0.05, axis=0) \
+                - np.clip(actions[0, :3], -1, 1) * 0.05
+            assert np.linalg.norm(naive - abs_actions[:, :3], axis=-1).max() > 0.02, name
+
+
+def test_conversion_and_replay_refuse_the_wrong_mode(envs):
+    delta_env, abs_env = envs
+    with h5py.File(SAMPLE, "r") as f:
+        g = f["data"]["demo_1"]
+        states, actions, xml = g["states"][()], g["actions"][()], g.attrs["model_file"]
+    with pytest.raises(ValueError, match="delta-mode env"):
+        absolute.delta_to_absolute(abs_env, xml, states, actions)
+    with pytest.raises(ValueError, match="absolute_controller_config"):
+        absolute.replay_absolute(delta_env, xml, states[0], actions)
+    with pytest.raises(ValueError, match="actions"):
+        absolute.delta_to_absolute(delta_env, xml, states, actions[:, :6])
