@@ -38,10 +38,28 @@ def test_record_and_file_agree(name):
 @pytest.mark.parametrize("name,n", [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_image", 1),
                                     ("mycobot_lowdim", 3), ("lift_lowdim_5demos", 2)])
 def test_first_recorded_episodes_replay(name, n):
+    """On the kind of CPU the records were made on, the first episodes replay step for step. On another
+    (oneDNN picks other kernels, so the last bits of a float differ, and a closed loop amplifies them;
+    seen on an AMD EPYC: a Stack image episode of 146 steps took 170) they end the same way and take
+    about as long."""
     rec = json.loads((CKPTS / f"{name}.json").read_text())
     res = evaluate_checkpoint(CKPTS / f"{name}.pt", episodes=n, progress=False)
     got = [{k: e[k] for k in ("seed", "success", "steps")} for e in res["per_episode"]]
-    assert got == [{k: e[k] for k in ("seed", "success", "steps")} for e in rec["eval_per_episode"][:n]]
+    want = [{k: e[k] for k in ("seed", "success", "steps")} for e in rec["eval_per_episode"][:n]]
+    if _cpu_vendor() in rec["train"]["hardware"]:
+        assert got == want
+    else:
+        assert [(g["seed"], g["success"]) for g in got] == [(w["seed"], w["success"]) for w in want]
+        assert all(abs(g["steps"] - w["steps"]) <= 0.25 * w["steps"] for g, w in zip(got, want)), (got, want)
+
+
+def _cpu_vendor() -> str:
+    """"Intel" or "AMD" (or "" where /proc/cpuinfo does not say)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return ""
+    return "Intel" if "GenuineIntel" in text else "AMD" if "AuthenticAMD" in text else ""
 
 
 def test_the_5_demo_policy_is_the_data_studys_5_demo_cell():
