@@ -19,8 +19,9 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "Config": "config", "HorizonConfig": "config", "SchedulerConfig": "config", "TrainConfig": "config",
-    "UnetConfig": "config", "get_preset": "config",
+    "UnetConfig": "config", "ModelConfig": "config", "TransformerConfig": "config", "get_preset": "config",
     "ConditionalDiffusion": "diffusion", "EMA": "ema", "ConditionalUnet1D": "nets.unet1d",
+    "TransformerForDiffusion": "nets.transformer",
     "MinMaxNormalizer": "normalize", "DDIMScheduler": "schedulers", "DDPMScheduler": "schedulers",
 }
 
