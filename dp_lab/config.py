@@ -37,8 +37,8 @@ from typing import Any
 
 from .schedulers import BETA_SCHEDULES, PREDICTION_TYPES
 
-__all__ = ["ModelConfig", "TransformerConfig", "UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig", "ObsConfig", "DataConfig", "Config",
-           "PRESETS", "get_preset", "with_overrides", "replace"]
+__all__ = ["ModelConfig", "TransformerConfig", "UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig",
+           "ObsConfig", "DataConfig", "Config", "BACKBONES", "PRESETS", "get_preset", "with_overrides", "replace"]
 
 
 def _require(cond: bool, name: str, msg: str) -> None:

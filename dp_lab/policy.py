@@ -58,7 +58,8 @@ class DiffusionPolicy(nn.Module):
         if self.cfg.model.backbone == "unet":
             return [{"params": list(self.parameters()), "weight_decay": weight_decay}]
         groups = self.diffusion.optim_groups(weight_decay)
-        rest = [p for p in self.parameters() if all(p is not q for g in groups for q in g["params"])]
+        grouped = {id(p) for g in groups for p in g["params"]}
+        rest = [p for p in self.parameters() if id(p) not in grouped]
         return groups + ([{"params": rest, "weight_decay": weight_decay}] if rest else [])
 
     # -- normalisation ---------------------------------------------------------------------

@@ -147,7 +147,8 @@ def train_diffusion(obs: np.ndarray, paths: np.ndarray, cfg: Config, progress: b
     o = obs_norm.normalize(torch.as_tensor(obs))
     a = act_norm.normalize(torch.as_tensor(paths))
     model = ConditionalDiffusion(2, o.shape[1], cfg.horizon.horizon, cfg.unet, cfg.scheduler,
-                                 backbone=cfg.model.backbone, transformer=cfg.transformer)
+                                 backbone=cfg.model.backbone, transformer=cfg.transformer,
+                                 n_obs_steps=cfg.horizon.n_obs_steps)
     opt = make_optimizer(model.optim_groups(cfg.train.weight_decay), cfg.train)
     sched = make_lr_schedule(opt, cfg.train.warmup_steps, cfg.train.num_steps)
     ema = EMA(model, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
