@@ -2,11 +2,13 @@
 
 Commands, in the order of the data path:
     collect        scripted demos -> robosuite demo.hdf5 (through DataCollectionWrapper)
+    teleop         your own demos, by keyboard or gamepad, on a local page -> the same demo.hdf5
+    merge          several demo.hdf5 files -> one, each demo marked human or scripted
     convert        robomimic's convert_robosuite: env_args, num_samples, train/valid mask
     states-to-obs  robomimic's dataset_states_to_obs: render cameras and low-dim obs from states
     to-zarr        robomimic-style image hdf5 -> compressed zarr replay buffer
     train, eval, export   a policy from a dataset; its success rate on unseen episodes; a small copy
-    study          horizon / steps / modes (notebook 04), data (03), film (01): JSON and a plot
+    study          horizon / steps / modes (notebook 04), data (03), film (01), design (06): JSON and a plot
     quickstart     the course's main job, end to end
 
 Every command checks its outputs before its work and never replaces what dp_lab did not make
@@ -81,9 +83,25 @@ SEED = _int(0, 2**31 - 1)
 def cmd_collect(a: argparse.Namespace) -> int:
     from .data.robosuite_io import record_demos
     r = record_demos(a.task, a.n_demos, a.out, seed_start=a.seed, robot=a.robot, max_steps=a.max_steps,
-                     action_noise=a.action_noise, overwrite=a.overwrite)
+                     action_noise=a.action_noise, overwrite=a.overwrite, style=a.style)
     print(f"{r['successes']} demos ({r['attempts']} attempts, mean {sum(r['steps']) / len(r['steps']):.0f} steps) "
           f"-> {r['path']}")
+    return 0
+
+
+def cmd_teleop(a: argparse.Namespace) -> int:
+    from . import safety
+    from .data.demo_files import check_appendable, env_info
+    from .teleop.server import serve
+    safety.ready(check_appendable(a.out, a.task, env_info(a.task, a.robot)))   # --dry-run stops here
+    serve(a.task, robot=a.robot, out=a.out, size=a.size, port=a.port, open_browser=not a.no_browser)
+    return 0
+
+
+def cmd_merge(a: argparse.Namespace) -> int:
+    from .data.demo_files import merge_demos
+    r = merge_demos(a.inputs, a.out, overwrite=a.overwrite)
+    print(f"{r['demos']} demos ({r['human']} human, {r['scripted']} scripted) -> {r['path']}")
     return 0
 
 
@@ -179,6 +197,8 @@ def cmd_study(a: argparse.Namespace) -> int:
         return _study_data(a)
     if a.which == "film":
         return _study_film(a)
+    if a.which == "design":
+        return _study_design(a)
     if not a.checkpoint:
         raise ValueError(f"study {a.which} needs --checkpoint: the policy it studies")
     if a.which == "modes" and not a.dataset:
@@ -220,24 +240,53 @@ def cmd_study(a: argparse.Namespace) -> int:
 
 
 def _study_film(a: argparse.Namespace) -> int:
-    import shlex
-
     from . import FAST, safety, viz
     from .toy_study import film_study
     json_out = safety.Output(a.json, "study", a.overwrite)
     plot_out = safety.Output(a.plot, "plot", a.overwrite)
     safety.ready(json_out, plot_out)
-    out = {"study": "film", "command": "python -m dp_lab " + shlex.join(sys.argv[1:]),
-           **film_study(a.seeds, fast=FAST)}
+    return _write_study(a, json_out, plot_out, "film", film_study(a.seeds, fast=FAST), viz.plot_film_study)
+
+
+def _study_design(a: argparse.Namespace) -> int:
+    from . import safety
+    from .design_study import design_study, parse_pairs, plot_design
+    budget = parse_pairs(a.budget, "--budget", float)
+    datasets = parse_pairs(a.data, "--data")
+    for path in datasets.values():
+        if not Path(path).exists():
+            raise FileNotFoundError(f"--data: {path}: no such dataset")
+    json_out = safety.Output(a.json, "study", a.overwrite, reads=list(datasets.values()))
+    plot_out = safety.Output(a.plot, "plot", a.overwrite, reads=list(datasets.values()))
+    safety.ready(json_out, plot_out)
+    out = design_study(a.tasks, budget, a.seeds, episodes=a.episodes, study_episodes=a.study_episodes,
+                       work=a.work or "outputs/design",
+                       datasets=datasets, workers=a.workers, overrides=a.set or [], seed_start=a.seed,
+                       max_steps=a.max_steps, obs=a.obs, backbones=a.backbones, spaces=a.spaces)
+    return _write_study(a, json_out, plot_out, "design", out, plot_design, lambda c: (
+        f"{c['task']:>5} {c['backbone']:>11} {c['action_space']:>8}: {_rate(c)}, {c['train_steps']} steps, "
+        f"train {c['train_seconds']} s"))
+
+
+def _rate(c: dict) -> str:
+    return f"{c['successes']}/{c['episodes']} = {c['success_rate']:.0%} (95% CI {c['ci95'][0]:.0%}-{c['ci95'][1]:.0%})"
+
+
+def _write_study(a: argparse.Namespace, json_out, plot_out, name: str, result: dict, plot, line=None) -> int:
+    """Write a study's record (with the command that made it) and its plot; print a line per cell."""
+    import shlex
+
+    from . import safety
+    out = {"study": name, "command": "python -m dp_lab " + shlex.join(sys.argv[1:]), **result}
     safety.write_json(json_out, out)
-    safety.save_figure(plot_out, viz.plot_film_study(out), dpi=120, bbox_inches="tight")
+    safety.save_figure(plot_out, plot(out), dpi=120, bbox_inches="tight")
+    for c in out.get("cells", []) if line else []:
+        print(line(c))
     print(f"json: {a.json}\nplot: {a.plot}")
     return 0
 
 
 def _study_data(a: argparse.Namespace) -> int:
-    import shlex
-
     from . import safety, viz
     from .config import get_preset, with_overrides
     from .data_study import data_study
@@ -245,17 +294,10 @@ def _study_data(a: argparse.Namespace) -> int:
     json_out = safety.Output(a.json, "study", a.overwrite)
     plot_out = safety.Output(a.plot, "plot", a.overwrite)
     safety.ready(json_out, plot_out)
-    out = data_study(a.config, a.demos, a.noise, a.seeds, episodes=a.episodes, work=a.work,
+    out = data_study(a.config, a.demos, a.noise, a.seeds, episodes=a.episodes, work=a.work or "outputs/data_study",
                      seed_start=a.seed, overrides=a.set or [])
-    out = {"study": "data", "command": "python -m dp_lab " + shlex.join(sys.argv[1:]), **out}
-    safety.write_json(json_out, out)
-    safety.save_figure(plot_out, viz.plot_data_study([out]), dpi=120, bbox_inches="tight")
-    for c in out["cells"]:
-        print(f"N={c['n_demos']:>3} noise={c['action_noise']:g}: {c['successes']}/{c['episodes']} "
-              f"= {c['success_rate']:.0%} (95% CI {c['ci95'][0]:.0%}-{c['ci95'][1]:.0%}), "
-              f"train {c['train_minutes']} min")
-    print(f"json: {a.json}\nplot: {a.plot}")
-    return 0
+    return _write_study(a, json_out, plot_out, "data", out, lambda o: viz.plot_data_study([o]), lambda c: (
+        f"N={c['n_demos']:>3} noise={c['action_noise']:g}: {_rate(c)}, train {c['train_minutes']} min"))
 
 
 def cmd_quickstart(a: argparse.Namespace) -> int:
@@ -277,11 +319,12 @@ def cmd_quickstart(a: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from .runtime import is_fast
+    from .sim.tasks import TASKS
     p = _Parser(prog="python -m dp_lab", description="Diffusion Policy course tools.", parents=[_common(False)])
     sub = p.add_subparsers(dest="command", required=True, metavar="command")
 
     c = _add(sub, "collect", "record scripted expert demos into a robosuite demo.hdf5")
-    c.add_argument("--task", default="Lift", choices=["Lift", "Stack"])
+    c.add_argument("--task", default="Lift", choices=sorted(TASKS), help="a task of dp_lab.sim.tasks.TASKS")
     c.add_argument("--n-demos", type=_int(1, 100_000), default=20, help="successful demos to record")
     c.add_argument("--out", default="outputs/lift/demo.hdf5", help="output demo.hdf5")
     c.add_argument("--seed", type=SEED, default=0, help="first episode seed; attempt i uses seed + i")
@@ -290,8 +333,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="step limit per episode (default: per task)")
     c.add_argument("--action-noise", type=_float(0, 1), default=0.0,
                    help="std of noise added to executed arm actions; the file keeps the clean labels")
+    c.add_argument("--style", default=None, help="the expert's demo style, where it has styles "
+                   "(NutAssemblySquare: ph, one proficient style; mh, a mixture of three operators' qualities)")
     _overwrite(c)
     c.set_defaults(func=cmd_collect)
+
+    c = _add(sub, "teleop", "record your own demos by keyboard or gamepad on a local page",
+             "Serve the teleop page on 127.0.0.1 and open it: drive the robot with the keys (W/S, A/D, R/F, "
+             "space for the gripper) or a gamepad; each saved episode is appended to --out, a robosuite "
+             "demo.hdf5 that convert, states-to-obs and to-zarr take as they are.")
+    c.add_argument("--task", default="Lift", choices=sorted(TASKS), help="a task of dp_lab.sim.tasks.TASKS")
+    c.add_argument("--robot", default="Panda", choices=["Panda", "MyCobot"])
+    c.add_argument("--out", default="demos/human.hdf5", help="demo.hdf5 to append saved demos to")
+    c.add_argument("--size", type=_int(32, 512), default=128, help="camera view side, pixels")
+    c.add_argument("--port", type=_int(0, 65535), default=8765, help="port on 127.0.0.1 (0: any free one)")
+    c.add_argument("--no-browser", action="store_true", help="print the address instead of opening a browser")
+    c.set_defaults(func=cmd_teleop)
+
+    c = _add(sub, "merge", "merge demo.hdf5 files into one, each demo marked human or scripted",
+             "Merge robosuite demo.hdf5 files (from collect, teleop or robosuite's own recorder) into a new one: "
+             "demos renumbered in input order, each keeping its seed and model_file and gaining source "
+             "(human or scripted) and origin (file:demo). The inputs must share env, robot and controller.")
+    c.add_argument("--inputs", nargs="+", required=True, help="demo.hdf5 files, in the order to merge")
+    c.add_argument("--out", required=True, help="the merged demo.hdf5")
+    _overwrite(c)
+    c.set_defaults(func=cmd_merge)
 
     c = _add(sub, "convert", "add robomimic's env_args, num_samples and train/valid mask",
              "Add robomimic's env_args, num_samples and a train/valid mask: in place for a demo.hdf5 that dp_lab "
@@ -375,8 +441,10 @@ def build_parser() -> argparse.ArgumentParser:
              "data: train --config on the first N demos for each --demos, --noise and --seeds, and evaluate "
              "each policy on the evaluation seeds (dp_lab.data_study). horizon, steps and modes use the study "
              "seeds (from 2,000,000), apart from training and evaluation seeds. film: notebook 01's toy with "
-             "FiLM and with the bias alone, for each --seeds (dp_lab.toy_study; DP_LAB_FAST=1 shortens it).")
-    c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film"])
+             "FiLM and with the bias alone, for each --seeds (dp_lab.toy_study; DP_LAB_FAST=1 shortens it). "
+             "design: unet and transformer x delta and absolute actions, each cell trained for the same "
+             "--budget seconds of one core, for each --seeds (dp_lab.design_study).")
+    c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film", "design"])
     c.add_argument("--checkpoint", default=None, help="horizon, steps, modes: the policy studied")
     c.add_argument("--episodes", type=_int(1, 100_000), default=20, help="episodes per setting")
     c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the study seeds "
@@ -389,11 +457,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="data: DART-style action noise (std in normalised action units) of the recorded demos")
     c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data: training seeds per cell; film: training seeds")
     c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="data: config overrides for every cell")
-    c.add_argument("--work", default="outputs/data_study", help="data: where the demos, buffers and runs go "
+    c.add_argument("--work", default=None, help="data, design: where the demos, buffers and runs go (default "
+                   "outputs/data_study, outputs/design) "
                    "(a rerun reads back the cells that finished)")
     c.add_argument("--values", type=_int(1, 100_000), nargs="*", default=None,
                    help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
     c.add_argument("--dataset", default=None, help="modes: the dataset the regression baseline trains on")
+    c.add_argument("--tasks", nargs="+", default=["Stack", "Lift"], help="design: the tasks")
+    c.add_argument("--budget", nargs="+", metavar="TASK=SECONDS", default=[],
+                   help="design: seconds of one core each cell trains for, per task, e.g. Stack=360 Lift=180")
+    c.add_argument("--data", nargs="*", metavar="TASK=ZARR", default=[],
+                   help="design: a task's replay buffer (with action_abs); default: recorded under --work/<task>")
+    c.add_argument("--study-episodes", type=_int(0, 100_000), default=20,
+                   help="design: study-seed episodes per run, on which the runs to ship are picked")
+    c.add_argument("--workers", type=_int(1, 64), default=2, help="design: cells trained at once, a core each")
+    c.add_argument("--obs", choices=["lowdim", "image"], default="lowdim",
+                   help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only)")
+    c.add_argument("--backbones", nargs="+", choices=["unet", "transformer"], default=["unet", "transformer"],
+                   help="design: the backbones of the grid")
+    c.add_argument("--spaces", nargs="+", choices=["delta", "absolute"], default=["delta", "absolute"],
+                   help="design: the action spaces of the grid")
+    c.add_argument("--max-steps", type=_int(1, 100_000), default=None,
+                   help="design: actions per episode (default: the task's, Lift 200, Stack 400)")
     c.add_argument("--baseline-steps", type=_int(1, 10_000_000), default=3000, help="modes: regression training steps")
     c.add_argument("--json", required=True)
     c.add_argument("--plot", required=True, help="a .png")

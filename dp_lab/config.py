@@ -38,7 +38,7 @@ from typing import Any
 from .schedulers import BETA_SCHEDULES, PREDICTION_TYPES
 
 __all__ = ["ModelConfig", "TransformerConfig", "UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig",
-           "ObsConfig", "DataConfig", "Config", "BACKBONES", "PRESETS", "get_preset", "with_overrides", "replace"]
+           "ObsConfig", "DataConfig", "Config", "BACKBONES", "ACTION_SPACES", "ABSOLUTE_ROT_DIMS", "PRESETS", "get_preset", "with_overrides", "replace"]
 
 
 def _require(cond: bool, name: str, msg: str) -> None:
@@ -87,6 +87,14 @@ def _at_most(obj, caps: dict) -> None:
 
 
 BACKBONES = ("unet", "transformer")
+# What the policy's actions command (DataConfig.action_space), and where a replay buffer keeps them:
+#   "delta":    OSC deltas (7,) [dx, dy, dz, dax, day, daz, gripper] in [-1, 1], buffer key "action";
+#   "absolute": OSC goals (10,) [x, y, z, rotation 6D (6), gripper] in the robot base frame, buffer key
+#               "action_abs" (written by states-to-obs, see dp_lab.sim.absolute). The rotation 6D
+#               entries (ABSOLUTE_ROT_DIMS) already lie in [-1, 1] and are left unnormalised, as the
+#               reference does: stretching their small range to [-1, 1] would only magnify noise.
+ACTION_SPACES = {"delta": "action", "absolute": "action_abs"}
+ABSOLUTE_ROT_DIMS = (3, 9)
 
 
 @dataclass(frozen=True)
@@ -271,14 +279,22 @@ class DataConfig:
     # frame. 0 always reads lazily. The results are the same.
     image_cache_mib: int = 2048
     max_episodes: int = 0        # train (and validate) on the buffer's first N episodes only; 0 = all
+    action_space: str = "delta"  # "delta" (OSC deltas) or "absolute" (OSC goals): see ACTION_SPACES
 
     def __post_init__(self):
         _check_types(self)
+        _require(self.action_space in ACTION_SPACES, "DataConfig.action_space",
+                 f"{self.action_space!r} is not one of {tuple(ACTION_SPACES)}")
         _at_most(self, {"num_workers": 64, "image_cache_mib": 1 << 20, "max_episodes": 10_000_000})
         _require(self.max_episodes >= 0, "DataConfig.max_episodes", "must be >= 0 (0 = all episodes)")
         _require(0 <= self.val_ratio < 1, "DataConfig.val_ratio", "must be in [0, 1)")
         _require(self.num_workers >= 0, "DataConfig.num_workers", "must be >= 0")
         _require(self.image_cache_mib >= 0, "DataConfig.image_cache_mib", "must be >= 0")
+
+    @property
+    def action_key(self) -> str:
+        """The replay-buffer key the actions are read from: "action" or "action_abs"."""
+        return ACTION_SPACES[self.action_space]
 
 
 @dataclass(frozen=True)
@@ -362,6 +378,10 @@ PRESETS: dict[str, Config] = {
                           obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
                           train=TrainConfig(batch_size=64, num_steps=6000, warmup_steps=100),
                           data=DataConfig(task="Stack"), name="stack_image"),
+    # PickPlaceCan (the paper's "Can") from low-dim obs (the can's pose and the gripper): the
+    # stack_lowdim recipe; a demo is 1.7x a Stack demo's length and has as many stages.
+    "can_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                         train=TrainConfig(num_steps=4000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
     # Lift from low-dim obs with the transformer (DP-T) in place of the U-Net: a network of about the
     # lift_lowdim U-Net's size (4 layers of width 128: 1.2M parameters against 1.4M), with the paper's
     # DP-T optimiser (betas 0.9/0.95, weight decay 1e-3 on its Linear and attention weights only, the
@@ -370,6 +390,20 @@ PRESETS: dict[str, Config] = {
                                       transformer=TransformerConfig(n_layer=4, n_head=4, n_emb=128),
                                       train=TrainConfig(num_steps=2000, betas=(0.9, 0.95)),
                                       name="lift_lowdim_transformer"),
+    # Stack from low-dim obs with the same transformer and DP-T optimiser as lift_lowdim_transformer,
+    # and the stack_lowdim step count.
+    "stack_lowdim_transformer": Config(model=ModelConfig(backbone="transformer"),
+                                       transformer=TransformerConfig(n_layer=4, n_head=4, n_emb=128),
+                                       train=TrainConfig(num_steps=4000, betas=(0.9, 0.95)),
+                                       data=DataConfig(task="Stack"), name="stack_lowdim_transformer"),
+    # Lift from the two cameras plus proprioception with the transformer: lift_image's encoders,
+    # horizon and batch, lift_lowdim_transformer's network and DP-T optimiser (the design study's image cell).
+    "lift_image_transformer": Config(model=ModelConfig(backbone="transformer"),
+                                     transformer=TransformerConfig(n_layer=4, n_head=4, n_emb=128),
+                                     horizon=HorizonConfig(n_action_steps=4),
+                                     obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
+                                     train=TrainConfig(batch_size=64, num_steps=2000, warmup_steps=100, betas=(0.9, 0.95)),
+                                     name="lift_image_transformer"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
                     train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),

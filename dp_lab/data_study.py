@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["prepare_data", "cell_config", "fitting_batch", "data_study", "cell_name", "summarise"]
+__all__ = ["prepare_data", "cell_config", "fitting_batch", "data_study", "cell_name", "summarise", "run_cell"]
 
 
 def cell_name(config: str, n_demos: int, noise: float, seed: int) -> str:
@@ -47,7 +47,7 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
 
     folder = Path(work) / (f"noise{noise:g}" + "".join(f"_{c}" for c in cameras) + (f"_{size}px" if cameras else ""))
     zarr_path = folder / "buffer.zarr"
-    keys = [f"{c}_image" for c in cameras]
+    keys = [f"{c}_image" for c in cameras] + ["action_abs"]   # a buffer from before absolute actions is made again
     if zarr_path.exists():
         try:
             buf = ReplayBuffer.open(zarr_path)
@@ -56,13 +56,29 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
         except (OSError, ValueError, KeyError):   # an unfinished or foreign buffer: made again below
             pass
     folder.mkdir(parents=True, exist_ok=True)
-    demo = rio.record_demos(task, n_demos, folder / "demo.hdf5", seed_start=0, action_noise=noise,
-                            overwrite=True)["path"]
+    demo = folder / "demo.hdf5"
+    if not _has_demos(demo, n_demos, noise):   # recording is the slow part: a finished file is kept
+        demo = rio.record_demos(task, n_demos, demo, seed_start=0, action_noise=noise, overwrite=True)["path"]
     rio.convert(demo, val_ratio=0.0)
     obs = rio.states_to_obs(demo, "obs.hdf5", camera_names=tuple(cameras), camera_height=size,
                             camera_width=size, exclude_next_obs=True, overwrite=True)
     rio.hdf5_to_zarr(obs, zarr_path, overwrite=True)
     return zarr_path
+
+
+def _has_demos(path: Path, n_demos: int, noise: float) -> bool:
+    """Whether ``path`` is a demo file dp_lab recorded with ``noise``, holding at least ``n_demos`` demos."""
+    import h5py
+
+    from . import safety
+    if safety.mark_of(path) != "demo":
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            return (float(f["data"].attrs.get("dp_lab_action_noise", -1)) == float(noise)
+                    and sum(k.startswith("demo_") for k in f["data"]) >= n_demos)
+    except (OSError, KeyError):
+        return False
 
 
 def cell_config(cfg, buf, n_demos: int, seed: int = 0):
@@ -94,33 +110,49 @@ def fitting_batch(buf, cfg, n_demos: int) -> int:
 def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed: int, episodes: int,
           seed_start: int, progress: bool, max_steps: int | None = None) -> dict:
     """Train (or resume) one cell and evaluate it; the row, read back if it was done before."""
-    import json
-
-    from .evaluate import evaluate_checkpoint
-    from .safety.marks import MARK
-    from .train import train
-
     from .data.replay_buffer import ReplayBuffer
 
-    eval_path = run_dir / "eval.json"
     cfg = cell_config(cfg, ReplayBuffer.open(zarr_path), n_demos, seed)
+    return run_cell(cfg, zarr_path, run_dir, {"config": cfg.name, "n_demos": n_demos, "action_noise": noise,
+                                              "train_seed": seed}, episodes, seed_start, progress, max_steps)
+
+
+def run_cell(cfg, zarr_path: Path, run_dir: Path, row: dict, episodes: int, seed_start: int, progress: bool,
+             max_steps: int | None = None, study_episodes: int = 0) -> dict:
+    """Train ``cfg`` on ``zarr_path`` into ``run_dir`` (resuming), evaluate its EMA policy on
+    ``episodes`` seeds from ``seed_start``, and return ``row`` with the outcome. The row is saved as
+    ``run_dir/eval.json``; a study run again reads it back instead of redoing a finished cell with the
+    same config and seeds. ``study_episodes`` > 0 also evaluates on the study seeds (from
+    ``dp_lab.studies.STUDY_SEEDS_START``), the seeds a choice between runs may be made on."""
+    import json
+
+    from . import safety
+    from .evaluate import evaluate_checkpoint
+    from .safety.marks import MARK
+    from .studies import STUDY_SEEDS_START
+    from .train import train
+
+    eval_path = run_dir / "eval.json"
     if eval_path.exists():
-        row = json.loads(eval_path.read_text())
-        row.pop(MARK, None)
-        if (row.get("episodes"), row.get("seed_start"), row.get("max_steps"), row.get("train_config")) == (
-                episodes, seed_start, max_steps, cfg.to_dict()):
-            return row
+        done = json.loads(eval_path.read_text())
+        done.pop(MARK, None)
+        if (done.get("episodes"), done.get("seed_start"), done.get("max_steps"), done.get("train_config"),
+                done.get("study_episodes", 0)) == (episodes, seed_start, max_steps, cfg.to_dict(), study_episodes):
+            return done
     run = train(cfg, zarr_path, run_dir, resume=True, progress=progress)
     t0 = time.perf_counter()
     res = evaluate_checkpoint(run_dir / "checkpoint.pt", episodes=episodes, seed=seed_start, progress=progress,
                               max_steps=max_steps, overwrite=True)
-    row = {"config": cfg.name, "n_demos": n_demos, "action_noise": noise, "train_seed": seed,
-           "episodes": episodes, "seed_start": seed_start, "max_steps": max_steps, "successes": res["successes"],
-           "success_rate": res["success_rate"], "ci95": res["ci95"], "mean_steps": res["mean_steps"],
-           "train_steps": cfg.train.num_steps, "batch_size": cfg.train.batch_size, "train_seconds": run["train_seconds"],
-           "eval_seconds": time.perf_counter() - t0, "machine": res["machine"],
+    row = {**row, "episodes": episodes, "seed_start": seed_start, "max_steps": max_steps,
+           "successes": res["successes"], "success_rate": res["success_rate"], "ci95": res["ci95"],
+           "mean_steps": res["mean_steps"], "train_steps": cfg.train.num_steps, "batch_size": cfg.train.batch_size,
+           "train_seconds": run["train_seconds"], "val_loss": run["metrics"].get("val_loss"),
+           "eval_seconds": time.perf_counter() - t0, "inference_ms": res["inference_ms"], "machine": res["machine"],
            "per_episode": res["per_episode"], "train_config": cfg.to_dict()}
-    from . import safety
+    if study_episodes:
+        study = evaluate_checkpoint(run_dir / "checkpoint.pt", episodes=study_episodes, seed=STUDY_SEEDS_START,
+                                    progress=progress, max_steps=max_steps, overwrite=True)
+        row.update(study_episodes=study_episodes, study_successes=study["successes"])
     safety.write_json(safety.Output(eval_path, "eval", overwrite=True), row)
     return row
 

@@ -108,3 +108,10 @@ register(
     Exercise("05.3", "farthest the grip site gets from the base, horizontally", 30, 40, "cm"),
     Exercise("05.4", "share of configurations with the gripper within 30 deg of pointing down", 2, 5, "%"),
 )
+# -- 06: design choices --
+register(
+    Exercise("06.1", "share of the 15 earlier outputs changed by the last action token, without the causal mask", 90, 100, "%"),
+    Exercise("06.2", "demo_3: distance of the naive sum of the deltas from the controller's last goal", 35, 70, "cm"),
+    Exercise("06.3", "steps of the 5 sample demos where consecutive axis-angle goals jump by more than pi", 15, 40),
+    Exercise("06.4", "parameters of the paper's DP-T with 12 layers, in millions", 13, 13.4),
+)

@@ -7,6 +7,8 @@ actions and low-dim observations are mapped there first and actions mapped back 
 
 A dimension that never changes in the data (max - min < eps, e.g. a fixed gripper axis) would
 divide by zero. It gets scale 1 and is only centred, so it maps to 0 and back exactly.
+Dimensions named in ``identity_dims`` are left as they are (scale 1, offset 0): the rotation 6D part
+of an absolute action is already in [-1, 1], and stretching its small range would magnify noise.
 The statistics are buffers, so they travel in ``state_dict`` and therefore in checkpoints.
 """
 
@@ -30,8 +32,10 @@ class MinMaxNormalizer(nn.Module):
         self.register_buffer("data_max", torch.zeros(dim))
 
     @classmethod
-    def fit(cls, data: np.ndarray | torch.Tensor, eps: float = 1e-4) -> "MinMaxNormalizer":
-        """Fit from samples ``data`` of shape (N, ..., D); statistics are per last-axis dimension."""
+    def fit(cls, data: np.ndarray | torch.Tensor, eps: float = 1e-4,
+            identity_dims: tuple[int, int] | None = None) -> "MinMaxNormalizer":
+        """Fit from samples ``data`` of shape (N, ..., D); statistics are per last-axis dimension.
+        ``identity_dims`` = (start, stop): dimensions start..stop-1 pass through unchanged."""
         x = torch.as_tensor(np.asarray(data) if not torch.is_tensor(data) else data, dtype=torch.float32)
         if x.ndim < 1 or x.numel() == 0:
             raise ValueError(f"cannot fit a normalizer on empty data of shape {tuple(x.shape)}")
@@ -44,6 +48,11 @@ class MinMaxNormalizer(nn.Module):
         const = span < eps
         scale = torch.where(const, torch.ones_like(span), 2.0 / span.clamp(min=eps))
         offset = torch.where(const, -(lo + hi) / 2, -1.0 - scale * lo)
+        if identity_dims is not None:
+            start, stop = identity_dims
+            if not 0 <= start < stop <= x.shape[-1]:
+                raise ValueError(f"identity_dims {identity_dims} do not fit data of {x.shape[-1]} dims")
+            scale[start:stop], offset[start:stop] = 1.0, 0.0
         norm = cls(x.shape[-1])
         norm.scale.copy_(scale)
         norm.offset.copy_(offset)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .config import Config
+from .config import ABSOLUTE_ROT_DIMS, Config
 from .diffusion import ConditionalDiffusion
 from .nets.vision import ImageEncoder
 from .normalize import MinMaxNormalizer
@@ -64,11 +64,14 @@ class DiffusionPolicy(nn.Module):
 
     # -- normalisation ---------------------------------------------------------------------
     def fit_normalizers(self, data: dict) -> None:
-        """Fit the action and low-dim normalizers from arrays {key: (N, D)} of training data."""
+        """Fit the action and low-dim normalizers from arrays {key: (N, D)} of training data ("action"
+        holds the actions of ``cfg.data.action_space``; an absolute action's rotation 6D passes through)."""
+        absolute = self.cfg.data.action_space == "absolute"
         for k in self.normalizers:
             if k not in data:
                 raise ValueError(f"fit_normalizers: no data for {k!r}")
-            fitted = MinMaxNormalizer.fit(data[k])
+            fitted = MinMaxNormalizer.fit(data[k], identity_dims=ABSOLUTE_ROT_DIMS if absolute and k == "action"
+                                          else None)
             if fitted.dim != self.normalizers[k].dim:
                 raise ValueError(f"fit_normalizers: {k!r} has {fitted.dim} dims, the policy expects "
                                  f"{self.normalizers[k].dim}")

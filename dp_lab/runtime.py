@@ -10,7 +10,7 @@ dead worker.
 import os
 import sys
 
-__all__ = ["FAST", "is_fast", "shipped", "output_dir", "pool_map", "REPO_URL"]
+__all__ = ["FAST", "is_fast", "shipped", "output_dir", "pool_map", "REPO_URL", "find_chromium"]
 
 # Where the course lives. Every Colab badge and install cell uses this address; to move the course,
 # run `python tools/set_repo.py https://github.com/<owner>/<name>`, which rewrites them all (a test
@@ -23,6 +23,17 @@ def is_fast() -> bool:
 
 
 FAST: bool = is_fast()
+
+
+def find_chromium() -> str | None:
+    """The system's Chromium, for the browser tests and the teleop benchmark (playwright downloads none
+    here): $DP_LAB_CHROMIUM, else the first of Debian's and others' names on PATH."""
+    import shutil
+
+    for name in (os.environ.get("DP_LAB_CHROMIUM"), "chromium", "chromium-browser", "google-chrome"):
+        if name and (found := shutil.which(name)):
+            return found
+    return None
 
 
 import contextlib

@@ -37,11 +37,11 @@ def _sweep(policy, task: str, settings: list[dict], episodes: int, seed_start: i
            robot: str, progress: bool) -> list[dict]:
     """Evaluate ``policy`` once per setting (configure_inference kwargs) on the same seeds."""
     from .sim.envs import make_env
-    from .sim.rollout import camera_names_for, camera_size_of, evaluate, without_videos
+    from .sim.rollout import action_space, camera_names_for, camera_size_of, evaluate, without_videos
 
     cams = camera_names_for(policy.obs_keys)
     size = camera_size_of(policy)
-    env = make_env(task, robot=robot, camera_names=cams, camera_size=size)
+    env = make_env(task, robot=robot, camera_names=cams, camera_size=size, action_space=action_space(policy))
     saved = (policy.n_action_steps, getattr(policy, "_sampler", None), getattr(policy, "_inference_steps", None))
     rows = []
     try:
@@ -186,13 +186,13 @@ def modes_study(policy, baseline, task: str = "Stack", n_samples: int = 200, n_r
     from .runtime import torch_threads
     from .sim.envs import format_obs, make_env, reset_seeded
     from .sim.experts import ROT_SCALE, wrap
-    from .sim.rollout import ObsHistory, run_rollout
+    from .sim.rollout import ObsHistory, action_space, run_rollout
 
     if task != "Stack":
         raise ValueError(f"modes_study: the grasp-heading ambiguity is defined for Stack, not {task!r}")
     if policy.cfg.obs.image_keys:
         raise ValueError("modes_study: pass a low-dim policy (the study renders no cameras)")
-    env = make_env(task, robot=robot)
+    env = make_env(task, robot=robot, action_space=action_space(policy))
     try:
         if seed is None:
             seed, amb = find_ambiguous_start(env)

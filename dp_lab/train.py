@@ -202,7 +202,7 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
     if cfg.train.batch_size % world:
         raise ValueError(f"TrainConfig.batch_size={cfg.train.batch_size} must be divisible by the {world} processes")
     dataset = _Path(dataset)
-    check_dataset(dataset, ("action", *cfg.obs.keys), task=cfg.data.task, robot=cfg.data.robot)
+    check_dataset(dataset, (cfg.data.action_key, *cfg.obs.keys), task=cfg.data.task, robot=cfg.data.robot)
     cache = cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
     reads = [dataset, cache[0]]
     ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite, rank=rank,
@@ -261,7 +261,8 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     # -- data -------------------------------------------------------------------------------
     buf = open_replay_buffer(dataset, progress=progress and rank == 0)
     train_ids, val_ids = split_ids(buf, cfg)
-    keys = ["action", *cfg.obs.keys]
+    act = cfg.data.action_key   # "action" (deltas) or "action_abs" (absolute goals); the policy calls it "action"
+    keys = [act, *cfg.obs.keys]
     # every process on this machine (torchrun ranks, each with its DataLoader workers) holds its own copy
     local_procs = int(_os.environ.get("LOCAL_WORLD_SIZE", world))
     images = images_in_memory(buf, cfg.obs.image_keys, cfg.data.image_cache_mib,
@@ -271,13 +272,13 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     def sampler(ids):
         return SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps, episode_ids=ids, keys=keys,
                                obs_keys=list(cfg.obs.keys), in_memory=images)
-    train_ds = SequenceDataset(sampler(train_ids))
-    val_ds = SequenceDataset(sampler(val_ids)) if val_ids else None
+    train_ds = SequenceDataset(sampler(train_ids), action_key=act)
+    val_ds = SequenceDataset(sampler(val_ids), action_key=act) if val_ids else None
     if len(train_ds) < tc.batch_size:
         raise ValueError(f"dataset {buf.path}: {len(train_ds)} training windows, fewer than one batch of "
                          f"{tc.batch_size}; lower TrainConfig.batch_size or add demos")
 
-    shapes = {"action": int(buf["action"].shape[1])}
+    shapes = {"action": int(buf[act].shape[1])}
     for k in cfg.obs.lowdim_keys:
         shapes[k] = int(buf[k].shape[1])
     for k in cfg.obs.image_keys:
@@ -285,9 +286,10 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
 
     # -- model, optimiser, EMA ---------------------------------------------------------------
     policy = DiffusionPolicy(cfg, shapes)
-    policy.fit_normalizers(episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, train_ids))
+    rows = episode_rows(buf, (act,) + cfg.obs.lowdim_keys, train_ids)
+    policy.fit_normalizers({"action" if k == act else k: v for k, v in rows.items()})
     if val_ids:   # checked too, though not fitted on
-        episode_rows(buf, ("action",) + cfg.obs.lowdim_keys, val_ids)
+        episode_rows(buf, (act,) + cfg.obs.lowdim_keys, val_ids)
     policy.to(device)
     opt = make_optimizer(policy.optim_groups(tc.weight_decay), tc)
     sched = make_lr_schedule(opt, tc.warmup_steps, tc.num_steps)

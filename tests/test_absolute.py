@@ -93,9 +93,90 @@ def test_conversion_and_replay_refuse_the_wrong_mode(envs):
     with h5py.File(SAMPLE, "r") as f:
         g = f["data"]["demo_1"]
         states, actions, xml = g["states"][()], g["actions"][()], g.attrs["model_file"]
-    with pytest.raises(ValueError, match="delta-mode env"):
+    with pytest.raises(ValueError, match="delta-mode OSC_POSE env"):
         absolute.delta_to_absolute(abs_env, xml, states, actions)
     with pytest.raises(ValueError, match="absolute_controller_config"):
         absolute.replay_absolute(delta_env, xml, states[0], actions)
     with pytest.raises(ValueError, match="actions"):
         absolute.delta_to_absolute(delta_env, xml, states, actions[:, :6])
+
+
+# -- absolute actions through the data path, training and evaluation --------------------------------
+
+TINY = ["train.batch_size=16", "train.num_steps=4", "train.warmup_steps=1", "train.val_every=2",
+        "train.sample_every=2", "train.checkpoint_every=2", "unet.down_dims=[16,32]", "unet.n_groups=4",
+        "unet.diffusion_step_embed_dim=16"]
+
+
+def test_states_to_obs_writes_the_goals_and_to_zarr_their_rotation_6d(lowdim_files, envs):
+    from dp_lab.data.replay_buffer import ReplayBuffer
+    h5, zarr_path = lowdim_files
+    buf = ReplayBuffer.open(zarr_path)
+    assert buf["action"].shape[1] == 7 and buf["action_abs"].shape == (buf["action"].shape[0], 10)
+    with h5py.File(h5, "r") as f:
+        names = sorted(f["data"], key=lambda k: int(k.split("_")[1]))
+        g = f["data"][names[-1]]
+        want = absolute.delta_to_absolute(envs[0], g.attrs["model_file"], g["states"][()], g["actions"][()])
+        np.testing.assert_allclose(g["actions_abs"][()], want, atol=1e-9)
+    last = buf["action_abs"][buf.episode_ends[-2]:]
+    np.testing.assert_allclose(last, absolute.to_policy_action(want), atol=1e-6)   # stored as float32
+
+
+def test_an_absolute_policy_trains_leaves_rotation_6d_unnormalised_and_evaluates_in_its_mode(lowdim_files, tmp_path,
+                                                                                           envs):
+    import json
+    import subprocess
+    import sys
+
+    import torch
+
+    from dp_lab.checkpoint import load_policy
+    from dp_lab.config import get_preset, with_overrides
+    from dp_lab.sim.rollout import evaluate, run_rollout
+    from dp_lab.train import train
+    _, zarr_path = lowdim_files
+    cfg = with_overrides(get_preset("lift_lowdim"), TINY + ["data.action_space=absolute"])
+    train(cfg, zarr_path, tmp_path / "abs", progress=False)
+    policy = load_policy(tmp_path / "abs" / "checkpoint.pt")
+    assert policy.action_dim == 10 and policy.cfg.data.action_space == "absolute"
+    norm = policy.normalizers["action"]
+    assert torch.equal(norm.scale[3:9], torch.ones(6)) and torch.equal(norm.offset[3:9], torch.zeros(6))
+    assert not torch.allclose(norm.scale[:3], torch.ones(3))       # the position is min-max normalised
+    # a rollout in a delta-mode env is refused before any step, and so is a passed env of the wrong kind
+    delta_env, abs_env = envs
+    with pytest.raises(ValueError, match="absolute actions .* takes delta ones"):
+        run_rollout(delta_env, policy, 0, 4)
+    with pytest.raises(ValueError, match="action_space='absolute'"):
+        evaluate(policy, "Lift", n_episodes=1, max_steps=4, env=delta_env, progress=False)
+    r = run_rollout(abs_env, policy, 0, 16, record_chunks=True)
+    assert r["actions"].shape == (16, 7) and r["chunks"][0][1].shape == (policy.horizon, 7)
+    # the command line: eval builds the absolute-mode env from the checkpoint's config
+    out = subprocess.run([sys.executable, "-m", "dp_lab", "eval", "--checkpoint", str(tmp_path / "abs" / "checkpoint.pt"),
+                          "--episodes", "1", "--max-steps", "8", "--json", str(tmp_path / "e.json")],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads((tmp_path / "e.json").read_text())["episodes"] == 1
+    # export keeps the action space, so the small copy is evaluated in the same mode
+    from dp_lab.checkpoint import export_checkpoint
+    small = load_policy(export_checkpoint(tmp_path / "abs" / "checkpoint.pt", tmp_path / "small.pt"))
+    assert small.cfg.data.action_space == "absolute" and small.action_dim == 10
+    assert run_rollout(abs_env, small, 0, 8)["actions"].shape == (8, 7)
+
+
+def test_a_delta_policy_is_refused_by_an_absolute_env_and_absolute_training_by_data_without_goals(envs, tmp_path):
+    from dp_lab.checkpoint import load_policy
+    from dp_lab.config import get_preset, with_overrides
+    from dp_lab.sim.rollout import run_rollout
+    from dp_lab.train import train
+    shipped = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "lift_lowdim.pt"
+    with pytest.raises(ValueError, match="delta actions .* takes absolute ones"):
+        run_rollout(envs[1], load_policy(shipped), 0, 4)
+    from dp_lab.data.robosuite_io import hdf5_to_zarr
+    old = tmp_path / "old.zarr"                        # the sample was recorded before absolute actions
+    hdf5_to_zarr(SAMPLE, old, obs_keys=["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"])
+    cfg = with_overrides(get_preset("lift_lowdim"), TINY + ["data.action_space=absolute"])
+    with pytest.raises(ValueError, match="no absolute actions"):
+        train(cfg, old, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(ValueError, match="DataConfig.action_space"):
+        with_overrides(cfg, ["data.action_space=velocity"])

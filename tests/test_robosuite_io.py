@@ -124,7 +124,9 @@ def test_to_zarr_round_trip(pipeline, tmp_path):
     assert buf.attrs["val_episodes"] == [i for i, n in enumerate(names) if n in valid]
     assert json.loads(buf.attrs["env_args"])["env_name"] == "Lift"
     only = rio.hdf5_to_zarr(pipeline["image"], tmp_path / "low.zarr", obs_keys=["robot0_eef_pos"])
-    assert set(only.keys) == {"action", "robot0_eef_pos"}
+    # the actions come in both spaces: states-to-obs wrote each demo's OSC goals (dp_lab.sim.absolute)
+    assert set(only.keys) == {"action", "action_abs", "robot0_eef_pos"}
+    assert only["action_abs"].shape == (only["action"].shape[0], 10)
 
 
 def test_a_file_gathered_by_robosuites_own_script_goes_through(tmp_path):

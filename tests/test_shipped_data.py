@@ -5,6 +5,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pytest
 
 from dp_lab.data import robosuite_io as rio
 
@@ -38,20 +39,26 @@ def test_demo_seed_0_regenerates_exactly(tmp_path):
         np.testing.assert_allclose(new["data/demo_1/states"][()], old["data/demo_1/states"][()], atol=1e-6)
 
 
-def test_stack_lowdim_data_matches_its_record_and_its_checkpoint():
+@pytest.mark.parametrize("data,checkpoint", [("stack_lowdim", "stack_lowdim"), ("stack_lowdim", "stack_lowdim_absolute"),
+                                             ("lift_lowdim", "lift_lowdim_design_delta"),
+                                             ("lift_lowdim", "lift_lowdim_design_absolute")])
+def test_lowdim_data_matches_its_record_and_its_checkpoints(data, checkpoint):
     from dp_lab.checkpoint import load_policy
     from dp_lab.data.replay_buffer import ReplayBuffer
 
-    d = SAMPLE.parent / "stack_lowdim"
+    d = SAMPLE.parent / data
     rec = json.loads((d / "record.json").read_text())
     buf = ReplayBuffer.open(d / "low_dim.zarr")
     assert buf.n_episodes == rec["episodes"] and buf.n_steps == rec["steps"]
-    policy = load_policy(SAMPLE.parent / "checkpoints" / "stack_lowdim.pt")
-    for k in ("action", *policy.cfg.obs.lowdim_keys):
+    policy = load_policy(SAMPLE.parent / "checkpoints" / f"{checkpoint}.pt")
+    key = policy.cfg.data.action_key
+    assert buf[key].shape[1] == policy.action_dim
+    for k in policy.cfg.obs.lowdim_keys:
         assert buf[k].shape[1] == policy.shapes[k]
     # the checkpoint's action normalizer was fitted on (the training episodes of) this very data
-    lo, hi = buf["action"][:].min(0), buf["action"][:].max(0)
+    lo, hi = buf[key][:].min(0), buf[key][:].max(0)
     stats = policy.normalizers["action"]
     assert np.all(stats.data_min.numpy() >= lo - 1e-3) and np.all(stats.data_max.numpy() <= hi + 1e-3)
+    assert np.any(np.isclose(stats.data_min.numpy(), lo, atol=1e-3))   # and on nothing wider
     size = sum(p.stat().st_size for p in (d / "low_dim.zarr").rglob("*") if p.is_file())
     assert size < 8 * 2**20

@@ -16,7 +16,6 @@ import html
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import threading
@@ -30,14 +29,6 @@ ROOT = Path(__file__).resolve().parents[1]
 BUILD = [sys.executable, str(ROOT / "tools" / "build_site.py")]
 ONLY = ("01", "04")
 PAGES = {"01": "01_multimodal_toy.html", "04": "04_evaluate_stack.html"}
-
-
-def chromium() -> str | None:
-    """The system's Chromium: $DP_LAB_CHROMIUM, else the first of Debian's and others' names on PATH."""
-    for name in (os.environ.get("DP_LAB_CHROMIUM"), "chromium", "chromium-browser", "google-chrome"):
-        if name and (found := shutil.which(name)):
-            return found
-    return None
 
 
 def notebook_hashes() -> dict[str, str]:
@@ -158,21 +149,6 @@ def served(site):
     yield f"http://127.0.0.1:{httpd.server_address[1]}/"
     httpd.shutdown()
     httpd.server_close()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    exe = chromium()
-    if exe is None:
-        pytest.skip("no Chromium on this machine (looked for $DP_LAB_CHROMIUM, chromium, chromium-browser, "
-                    "google-chrome): install Debian's with `apt-get install chromium`; .ci/run does")
-    from playwright.sync_api import sync_playwright
-
-    args = ["--no-sandbox"] if os.geteuid() == 0 else []   # Chromium's sandbox refuses root
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=exe, args=args)
-        yield b
-        b.close()
 
 
 VIDEO_STATE = """v => ({src: v.currentSrc, ready: v.readyState, duration: v.duration,

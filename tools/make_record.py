@@ -17,7 +17,21 @@ from pathlib import Path
 import h5py
 import torch
 
-HARDWARE = "2-core Intel Xeon CPU (AVX-512), 24 GB, no GPU; torch {torch}, mujoco {mujoco}, robosuite {robosuite}"
+HARDWARE = "{cpu}, 24 GB, no GPU; torch {torch}, mujoco {mujoco}, robosuite {robosuite}"
+INTEL = "2-core Intel Xeon CPU (AVX-512)"   # the machine the first records were made on
+
+
+def cpu_name() -> str:
+    """"2-core Intel Xeon CPU (AVX-512)" or "2-core AMD EPYC CPU": what tests/test_shipped_checkpoints
+    reads to tell whether it runs on the kind of CPU a record was made on."""
+    import os
+    text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    n = os.cpu_count()
+    if "GenuineIntel" in text:
+        return INTEL if n == 2 and "avx512" in text else f"{n}-core Intel CPU"
+    if "AuthenticAMD" in text:
+        return f"{n}-core AMD EPYC CPU" if "EPYC" in text else f"{n}-core AMD CPU"
+    return f"{n}-core {platform.processor() or platform.machine()} CPU"
 EVAL_KEYS = ("success_rate", "successes", "episodes", "ci95", "seed_start", "mean_steps", "mean_steps_success",
              "mean_action_change", "sampler", "num_inference_steps", "n_action_steps", "episodes_per_minute",
              "inference_ms", "failure_phases")
@@ -60,7 +74,7 @@ def main() -> None:
                  "val_episodes": meta.get("val_episodes"), "commands": a.data_commands},
         "train_command": a.train_command, "export_command": a.export_command,
         "train": {"steps": int(ckpt["step"]), "wall_seconds": round(float(meta["train_seconds"]), 1),
-                  "hardware": HARDWARE.format(torch=torch.__version__, mujoco=mujoco.__version__,
+                  "hardware": HARDWARE.format(cpu=cpu_name(), torch=torch.__version__, mujoco=mujoco.__version__,
                                               robosuite=robosuite.__version__),
                   "note": a.note, "final_metrics": meta.get("metrics")},
         "eval_command": f"python -m dp_lab eval --checkpoint {shipped} --episodes {ev['episodes']} "

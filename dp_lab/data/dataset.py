@@ -72,11 +72,17 @@ def check_dataset(path: str | os.PathLike, keys, task: str | None = None, robot:
     path = Path(path)
     if path.suffix in (".hdf5", ".h5"):
         with _open(path) as f:
-            check_demos(f, need_obs=[k for k in keys if k != "action"])
+            names = check_demos(f, need_obs=[k for k in keys if k not in ("action", "action_abs")])
+            if "action_abs" in keys and "actions_abs" not in f["data"][names[0]]:
+                raise ValueError(f"dataset {path} has no absolute actions (data/{names[0]}/actions_abs); "
+                                 f"make it again with states-to-obs, which writes them, or set data.action_space=delta")
             env_args = f["data"].attrs.get("env_args")
     else:
         buf = ReplayBuffer.open(path)
         missing = [k for k in keys if k not in buf]
+        if "action_abs" in missing:
+            raise ValueError(f"dataset {path} has no absolute actions ('action_abs'); make it with to-zarr from "
+                             f"an hdf5 that states-to-obs wrote, or set data.action_space=delta. It has {list(buf.keys)}")
         if missing:
             raise ValueError(f"dataset {path} has no {missing}; the config wants obs keys {list(keys)[1:]}. "
                              f"It has {list(buf.keys)}")

@@ -20,6 +20,9 @@ The data path's first three steps, each a function and a command (``python -m dp
        data/demo_N/obs/<key>        (T, ...)  low-dim keys, and <camera>_image (T, H, W, 3) uint8, upright
        data/demo_N/next_obs/<key>   (T, ...)  the observation after actions[t]
        data/demo_N/{actions, states, rewards, dones}
+       data/demo_N/actions_abs      (T, 7)    the OSC goal each delta action aimed at (position and
+                                              axis-angle, base frame: dp_lab.sim.absolute), for an
+                                              OSC_POSE delta arm; to-zarr turns it into "action_abs"
 
    ``done_mode`` as robomimic: 0 done when the next state is a success, 1 done at the last step only,
    2 both. Each state is rendered once (next_obs is obs shifted by one, plus the final frame),
@@ -42,7 +45,6 @@ A demo recorded by hand with robosuite's keyboard teleop goes through unchanged:
 from __future__ import annotations
 
 import contextlib
-import datetime
 import io
 import json
 import os
@@ -149,13 +151,25 @@ def read_env_args(f: h5py.File) -> dict:
 
 
 def iter_demos(path: str | os.PathLike, keys: Sequence[str] | None = None) -> Iterator[tuple[str, dict]]:
-    """Yield (demo name, {"actions": ..., "<obs key>": ...}) from a robomimic image hdf5, in order."""
+    """Yield (demo name, {"action": (T, 7), "<obs key>": ...}) from a robomimic image hdf5, in order.
+
+    A file whose demos have ``actions_abs`` (T, 7), the OSC goals states-to-obs writes, adds
+    "action_abs" (T, 10) float32: the same goals with rotation 6D (:func:`dp_lab.sim.absolute.to_policy_action`;
+    float32 keeps a shipped buffer small and is exact to a fraction of a micrometre here).
+    """
+    from ..sim.absolute import to_policy_action
+
     with _open(path) as f:
         names = check_demos(f, need_obs=keys or ())
         for name in names:
             g = f["data"][name]
             obs_keys = list(keys) if keys is not None else sorted(g["obs"].keys())
             ep = {"action": g["actions"][()]}
+            if "actions_abs" in f["data"][names[0]]:   # all demos or none, as states-to-obs writes them
+                if "actions_abs" not in g:
+                    raise DatasetError(f"{path}: data/{name} has no actions_abs, but data/{names[0]} has; "
+                                       "make the file again with states-to-obs")
+                ep["action_abs"] = to_policy_action(g["actions_abs"][()]).astype(np.float32)
             for k in obs_keys:
                 ep[k] = g["obs"][k][()]
             yield name, ep
@@ -184,9 +198,11 @@ def gather_demos(raw_dir: str | os.PathLike, out_path: "str | os.PathLike | safe
     return out.shown
 
 
-def _gather_into(tmp: Path, raw_dir: Path, env_info: dict, seeds, keep, attrs: dict | None = None) -> None:
-    """Write the kept episodes in ``raw_dir`` into a new hdf5 at ``tmp`` (``attrs`` go on ``data``)."""
-    import robosuite
+def _gather_into(tmp: Path, raw_dir: Path, env_info: dict, seeds, keep, attrs: dict | None = None,
+                 demo_attrs: dict | None = None) -> None:
+    """Write the kept episodes in ``raw_dir`` into a new hdf5 at ``tmp`` (``attrs`` go on ``data``,
+    ``demo_attrs`` on every demo)."""
+    from .demo_files import _stamp, _write_demo, read_episode
 
     # the wrapper names folders ep_<seconds>_<fraction> from time.time(): sort by that time
     eps = sorted((p for p in raw_dir.iterdir() if p.is_dir() and p.name.startswith("ep_")),
@@ -201,33 +217,21 @@ def _gather_into(tmp: Path, raw_dir: Path, env_info: dict, seeds, keep, attrs: d
         n = 0
         env_name = None
         for i, ep in enumerate(eps):
-            states, actions, success = [], [], False
-            for part in sorted(ep.glob("state_*.npz")):
-                d = np.load(part, allow_pickle=True)
-                env_name = str(d["env"])
-                states.extend(d["states"])
-                actions.extend(a["actions"] for a in d["action_infos"])
-                success = success or bool(d["successful"])
-            if not states or not (success if keep is None else keep[i]):
+            try:
+                demo = read_episode(ep)
+            except ValueError as exc:
+                raise DatasetError(str(exc)) from None
+            if demo is None or not (demo["success"] if keep is None else keep[i]):
                 continue
-            del states[-1]
-            if len(states) != len(actions):
-                raise DatasetError(f"{ep}: {len(states)} states but {len(actions)} actions")
+            env_name = demo["env"]
             n += 1
-            g = grp.create_group(f"demo_{n}")
-            g.attrs["model_file"] = (ep / "model.xml").read_text()
+            demo["attrs"] = dict(demo_attrs or {})
             if seeds is not None:
-                g.attrs["seed"] = int(seeds[i])
-            g.create_dataset("states", data=np.asarray(states))
-            g.create_dataset("actions", data=np.asarray(actions))
+                demo["attrs"]["seed"] = int(seeds[i])
+            _write_demo(grp, n, demo)
         if n == 0:
             raise DatasetError(f"{raw_dir}: no successful episodes to gather")
-        now = datetime.datetime.now()
-        grp.attrs["date"] = f"{now.month}-{now.day}-{now.year}"
-        grp.attrs["time"] = f"{now.hour}:{now.minute}:{now.second}"
-        grp.attrs["repository_version"] = robosuite.__version__
-        grp.attrs["env"] = env_name
-        grp.attrs["env_info"] = json.dumps(env_info)
+        _stamp(grp, env_name, env_info)
         grp.attrs.update(attrs or {})
 
 
@@ -256,33 +260,43 @@ def _collection_wrapper(env, directory: str, action_noise: float):
 
 def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_start: int = 0,
                  robot: str = "Panda", max_steps: int | None = None, max_attempts: int | None = None,
-                 action_noise: float = 0.0, overwrite: bool = False, progress: bool = True) -> dict:
+                 action_noise: float = 0.0, overwrite: bool = False, progress: bool = True,
+                 style: str | None = None) -> dict:
     """Record ``n_demos`` successful scripted demos of ``task`` into a robosuite ``demo.hdf5``.
 
     Episode ``seed_start + i`` is attempt ``i``; a failed attempt is skipped (robosuite keeps only
     successes), so the file records each demo's seed in ``attrs['seed']``. ``action_noise`` (std, in
     action units, arm dims only) perturbs the executed actions while the file keeps the expert's
-    clean actions as labels; then ``states`` no longer follow from replaying ``actions``.
+    clean actions as labels; then ``states`` no longer follow from replaying ``actions``. ``style``
+    picks one of the expert's demo styles, for experts that have them (NutAssemblySquare: "ph", "mh").
     Returns {"path", "seeds", "attempts", "successes", "steps"}.
     """
     from tqdm.auto import tqdm
 
-    from ..sim.envs import default_controller_config, make_env
+    from ..sim.envs import make_env
     from ..sim.experts import make_expert, run_episode
+    from .demo_files import env_info
+    from ..sim.tasks import get_task
 
+    spec = get_task(task, "record_demos")
     check_count("n_demos", n_demos, 1, MAX_DEMOS)
     check_count("seed_start", seed_start, 0, 2**31 - 1)
     if max_steps is not None:
         check_count("max_steps", max_steps, 1, 100_000)
     if not (np.isfinite(action_noise) and 0 <= action_noise <= 1):
         raise ValueError(f"action_noise must be in [0, 1] (a std in action units), got {action_noise}")
+    expert_kwargs = {} if style is None else {"style": style}
+    if style is not None:
+        styles = getattr(type(spec.make_expert(robot)), "STYLES", ())
+        if style not in styles:
+            raise ValueError(f"record_demos: style {style!r} is not one of the {task} expert's styles "
+                             f"({', '.join(styles) or 'it has none'})")
     out = safety.as_output(out_path, "demo", overwrite=overwrite)
     safety.ready(out)
-    max_steps = max_steps or {"Lift": 150, "Stack": 300}.get(task, 300)
+    max_steps = max_steps or spec.demo_max_steps
     max_attempts = max_attempts or 2 * n_demos + 10
-    controller = default_controller_config(robot)
-    env_info = {"env_name": task, "robots": robot, "controller_configs": controller, "control_freq": 20}
-    env = make_env(task, robot=robot, controller_configs=controller, control_freq=20)
+    info = env_info(task, robot)
+    env = make_env(task, robot=robot, controller_configs=info["controller_configs"], control_freq=20)
     tried, seeds, lengths, kept = [], [], [], []
     bar = tqdm(total=n_demos, desc=f"collect {task}", disable=not progress)
     try:
@@ -297,7 +311,8 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                 if action_noise > 0:
                     wrapped.noise_rng = np.random.default_rng([0xD1A7, seed])
                 with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
-                    ep = run_episode(wrapped, make_expert(task, robot=robot), seed, max_steps=max_steps)
+                    ep = run_episode(wrapped, make_expert(task, robot=robot, **expert_kwargs), seed,
+                                     max_steps=max_steps)
                 kept.append(bool(ep["success"]))  # solved at the last step, not just at some step
                 if ep["success"]:
                     seeds.append(seed)
@@ -308,7 +323,9 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
             if len(seeds) < n_demos:
                 raise CollectionError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} "
                                       f"attempts; nothing was written to {out.shown}")
-            _gather_into(tmp, raw, env_info, tried, kept, attrs={"dp_lab_action_noise": float(action_noise)})
+            _gather_into(tmp, raw, info, tried, kept, attrs={"dp_lab_action_noise": float(action_noise),
+                                                           "dp_lab_expert_style": style or "default"},
+                         demo_attrs={"source": "scripted", "device": "expert"})
     finally:
         env.close()
     path = out.shown
@@ -401,6 +418,7 @@ def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width
 
 def _render_demo(job: tuple) -> dict:
     """In a worker: every observation of one demo. job = (name, model_file, states, actions, done_mode)."""
+    from ..sim.absolute import convertible, delta_to_absolute
     from ..sim.envs import format_obs, reset_from_xml
 
     name, model_file, states, actions, done_mode = job
@@ -410,6 +428,8 @@ def _render_demo(job: tuple) -> dict:
     if _WORKER.get("xml") != model_file:
         reset_from_xml(env, model_file)
         _WORKER["xml"] = model_file
+    # the goals the controller aimed at, for absolute-action training (see dp_lab.sim.absolute)
+    actions_abs = delta_to_absolute(env, None, states, actions) if convertible(env) else None
     frames, rewards, success = [], [], []
     for t in range(len(states) + 1):
         if t < len(states):
@@ -433,7 +453,7 @@ def _render_demo(job: tuple) -> dict:
     stacked = {k: np.stack([fr[k] for fr in frames]) for k in keys}
     return {"name": name, "obs": {k: v[:-1] for k, v in stacked.items()},
             "next_obs": {k: v[1:] for k, v in stacked.items()},
-            "rewards": np.array(rewards, dtype=np.float64), "dones": dones}
+            "rewards": np.array(rewards, dtype=np.float64), "dones": dones, "actions_abs": actions_abs}
 
 
 def _render_jobs(jobs: Iterator[tuple], env_args, cams, h, w, workers: int, fast_render: bool) -> Iterator[dict]:
@@ -515,6 +535,8 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
                 g.attrs["num_samples"] = n
                 total += n
                 g.create_dataset("actions", data=g_src["actions"][()])
+                if res["actions_abs"] is not None:
+                    g.create_dataset("actions_abs", data=res["actions_abs"])
                 g.create_dataset("states", data=g_src["states"][()])
                 g.create_dataset("rewards", data=res["rewards"])
                 g.create_dataset("dones", data=res["dones"])

@@ -28,7 +28,8 @@ import copy
 
 import numpy as np
 
-__all__ = ["absolute_controller_config", "arm_controller", "set_state", "delta_to_absolute", "replay_absolute",
+__all__ = ["absolute_controller_config", "arm_controller", "action_space_of", "check_action_space",
+           "set_state", "convertible", "delta_to_absolute", "replay_absolute",
            "rot6d_from_matrix", "matrix_from_rot6d", "to_policy_action", "to_env_action"]
 
 
@@ -50,6 +51,22 @@ def arm_controller(env):
     return env.robots[0].part_controllers["right"]
 
 
+def action_space_of(env) -> str:
+    """``"absolute"`` if ``env``'s arm takes OSC goals, else ``"delta"`` (every other controller)."""
+    try:
+        return "absolute" if getattr(arm_controller(env), "input_type", None) == "absolute" else "delta"
+    except (AttributeError, KeyError, IndexError):
+        return "delta"
+
+
+def check_action_space(want: str, env, who: str = "the policy") -> None:
+    """Refuse, in one line, to run actions of space ``want`` in an env whose arm takes the other kind."""
+    got = action_space_of(env)
+    if got != want:
+        raise ValueError(f"{who} commands {want} actions (config data.action_space={want!r}) but this env's arm "
+                         f"controller takes {got} ones; make the env with make_env(..., action_space={want!r})")
+
+
 def set_state(env, state: np.ndarray) -> None:
     """Put ``env`` in a recorded flattened sim ``state``, with its arm controller brought up to date.
 
@@ -65,13 +82,25 @@ def set_state(env, state: np.ndarray) -> None:
     arm_controller(env).update(force=True)
 
 
-def delta_to_absolute(env, model_file: str, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+def convertible(env) -> bool:
+    """Whether ``env``'s recorded deltas can be converted: its arm is OSC_POSE in delta mode with
+    goals from the reached pose (robosuite's ``goal_update_mode="achieved"``, the course's)."""
+    try:
+        ctrl = arm_controller(env)
+    except (AttributeError, KeyError, IndexError):
+        return False
+    return (type(ctrl).__name__ == "OperationalSpaceController" and getattr(ctrl, "input_type", None) == "delta"
+            and getattr(ctrl, "_goal_update_mode", "achieved") == "achieved" and ctrl.control_dim == 6)
+
+
+def delta_to_absolute(env, model_file: str | None, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """One demo's delta actions (T, 7) -> the env absolute actions (T, 7) the controller aimed at.
 
-    ``env`` is a delta-mode env of the demo's task and robot; ``states`` (T, S) are its recorded
-    flattened sim states, one before each action. Each goal is computed from the recorded state, so an
-    error never accumulates along the demo. The first one is the goal the controller should have had:
-    the recording aimed its first step from a stale pose (see :func:`set_state`), a few millimetres off.
+    ``env`` is a delta-mode env of the demo's task and robot, with the demo's ``model_file`` loaded
+    first (``None``: it is loaded already); ``states`` (T, S) are its recorded flattened sim states,
+    one before each action. Each goal is computed from the recorded state, so an error never
+    accumulates along the demo. The first one is the goal the controller should have had: the
+    recording aimed its first step from a stale pose (see :func:`set_state`), a few millimetres off.
     """
     from scipy.spatial.transform import Rotation
 
@@ -80,13 +109,12 @@ def delta_to_absolute(env, model_file: str, states: np.ndarray, actions: np.ndar
     if len(states) != len(actions) or actions.ndim != 2 or actions.shape[1] != 7:
         raise ValueError(f"delta_to_absolute: want states (T, S) and actions (T, 7), got {states.shape}, "
                          f"{actions.shape}")
-    reset_from_xml(env, model_file)
+    if not convertible(env):
+        raise ValueError("delta_to_absolute needs a delta-mode OSC_POSE env whose goals start from the reached "
+                         "pose (goal_update_mode 'achieved'): the recorded actions are such deltas")
+    if model_file is not None:
+        reset_from_xml(env, model_file)
     ctrl = arm_controller(env)
-    if ctrl.input_type != "delta":
-        raise ValueError("delta_to_absolute needs a delta-mode env: the recorded actions are deltas")
-    if getattr(ctrl, "_goal_update_mode", "achieved") != "achieved":
-        raise ValueError("delta_to_absolute: the controller's goal_update_mode is not 'achieved', the mode "
-                         "the course records in (a 'desired' goal depends on the goal before it)")
     out = np.empty((len(actions), 7))
     for t, (state, action) in enumerate(zip(states, actions)):
         set_state(env, state)

@@ -214,7 +214,7 @@ def default_controller_config(robot: str = "Panda") -> dict:
 # ---------------------------------------------------------------------------------------------------
 
 def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int = 84, control_freq: int = 20,
-             horizon: int | None = None, fast_render: bool = True, **kwargs):
+             horizon: int | None = None, fast_render: bool = True, action_space: str = "delta", **kwargs):
     """Build a robosuite env the way the whole course uses it.
 
     Args:
@@ -226,6 +226,8 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
         horizon: robosuite's episode horizon; ``None`` keeps robosuite's default. ``ignore_done=True``,
             so it never ends an episode by itself: the caller decides how many steps to run.
         fast_render: apply :func:`apply_render_settings` (no shadows, reflections or multisampling).
+        action_space: ``"delta"`` (the default controller) or ``"absolute"``: its arm takes OSC goals,
+            (7,) = [x, y, z, axis-angle (3), gripper] in the base frame (:mod:`dp_lab.sim.absolute`).
         **kwargs: passed to ``robosuite.make`` and override the choices below (e.g. ``seed=`` for the
             build seed, ``controller_configs=``).
 
@@ -249,6 +251,13 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
         raise ValueError(f"make_env: camera_size must be a positive int (pixels), got {camera_size!r}.")
     if control_freq <= 0:
         raise ValueError(f"make_env: control_freq must be > 0 Hz, got {control_freq!r}.")
+    if action_space not in ("delta", "absolute"):
+        raise ValueError(f"make_env: action_space must be 'delta' or 'absolute', got {action_space!r}.")
+    if action_space == "absolute":
+        if "controller_configs" in kwargs:
+            raise ValueError("make_env: pass action_space='absolute' or controller_configs=, not both.")
+        from .absolute import absolute_controller_config
+        kwargs["controller_configs"] = absolute_controller_config(robot)
 
     suite = _import_robosuite()
     from robosuite.environments.base import REGISTERED_ENVS

@@ -35,8 +35,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .envs import reset_seeded
-
 __all__ = ["LiftExpert", "StackExpert", "MyCobotLiftExpert", "make_expert", "run_episode", "expert_rng", "PHASES"]
 
 PHASES = ("approach", "descend", "grasp", "lift", "transport", "place", "release", "retreat")
@@ -360,25 +358,14 @@ class MyCobotLiftExpert(LiftExpert):
         return super()._action(obs, target_pos, gripper, speed=speed)
 
 
-_EXPERTS = {"Lift": LiftExpert, "Stack": StackExpert}
-# Robots with experts of their own: (task, robot) -> expert. Any other robot gets _EXPERTS[task].
-_ROBOT_EXPERTS = {("Lift", "MyCobot"): MyCobotLiftExpert}
-
-
 def make_expert(task: str, robot: str | None = None, **kwargs) -> _PickExpert:
-    """The scripted expert for ``task`` ("Lift" or "Stack") on ``robot``.
+    """The scripted expert for ``task`` on ``robot``, from the task table (:mod:`dp_lab.sim.tasks`).
 
     ``robot=None`` or "Panda" (or any robot without an expert of its own) gives the Panda-tuned
     :class:`LiftExpert` / :class:`StackExpert`; ``robot="MyCobot"`` gives :class:`MyCobotLiftExpert`.
     """
-    if (task, robot) in _ROBOT_EXPERTS:
-        return _ROBOT_EXPERTS[(task, robot)](**kwargs)
-    tasks = [t for t, r in _ROBOT_EXPERTS if r == robot]
-    if tasks:
-        raise ValueError(f"make_expert: no scripted {task!r} expert for robot {robot!r}; it has: {', '.join(tasks)}.")
-    if task not in _EXPERTS:
-        raise ValueError(f"make_expert: no scripted expert for task {task!r}; there are: {', '.join(_EXPERTS)}.")
-    return _EXPERTS[task](**kwargs)
+    from .tasks import get_task
+    return get_task(task, "make_expert").make_expert(robot, **kwargs)
 
 
 def expert_rng(seed: int) -> np.random.Generator:
@@ -404,6 +391,8 @@ def run_episode(env, expert, seed: int, max_steps: int = 300, extra_steps: int =
     """
     if max_steps <= 0:
         raise ValueError(f"run_episode: max_steps must be > 0, got {max_steps}.")
+    from .envs import reset_seeded   # here: the experts (and the task table) import without robosuite's GL set-up
+
     obs = reset_seeded(env, seed)
     expert.reset(obs, expert_rng(seed))
     actions, phases, first_success, tail = [], [], None, None

@@ -34,15 +34,27 @@ import numpy as np
 import torch
 
 from ..runtime import torch_threads
+from .absolute import check_action_space, to_env_action
 from .envs import EVAL_SEEDS_START, format_obs, make_env, reset_seeded
 from .phases import LIFT_PHASES, STACK_PHASES, PhaseTracker, StackPhaseTracker, lift_phase, stack_phase
+from .tasks import TASKS
 from .video_camera import OVERVIEW, VIDEO_SIZE, render_view, resolve_view
 
 __all__ = ["Policy", "ObsHistory", "run_rollout", "evaluate", "wilson_interval", "without_videos", "stack_phase",
            "StackPhaseTracker", "STACK_PHASES", "lift_phase", "LIFT_PHASES", "PhaseTracker", "DEFAULT_MAX_STEPS",
-           "camera_names_for", "camera_size_of", "action_change"]
+           "camera_names_for", "camera_size_of", "action_change", "action_space"]
 
-DEFAULT_MAX_STEPS = {"Lift": 200, "Stack": 400}  # at 20 Hz: 10 s and 20 s; the experts need ~50 and ~100
+DEFAULT_MAX_STEPS = {name: t.max_steps for name, t in TASKS.items()}  # the task table's (Lift 200, Stack 400)
+POLICY_ACTION_DIM = {"absolute": 10}   # an absolute plan's rows: [x, y, z, rotation 6D, gripper]
+# what action_change measures: a delta action's six arm numbers; an absolute goal's position only (m),
+# since its axis-angle part flips by 2 pi where the rotation passes pi (a down-pointing gripper does)
+CHANGE_DIMS = {"delta": slice(0, 6), "absolute": slice(0, 3)}
+
+
+def action_space(policy) -> str:
+    """What ``policy``'s plans command: its config's ``data.action_space``; ``"delta"`` for a policy
+    without one (a scripted or hand-written policy)."""
+    return getattr(getattr(getattr(policy, "cfg", None), "data", None), "action_space", "delta")
 
 
 @runtime_checkable
@@ -169,7 +181,8 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=Non
             success, or all of them), first_success_step (int | None: 1-based), tail_steps (int run),
             eef_pos: (steps + tail + 1, 3) float, row 0 at the reset,
             actions: (steps + tail, D_a) float, the actions executed,
-            action_change (float): :func:`action_change` of the first ``steps`` actions,
+            action_change (float): :func:`action_change` of the first ``steps`` actions (an absolute
+                policy's: of its position goals, in m; see CHANGE_DIMS),
             frames: list of (S, S, 3) uint8 upright, one at the reset and one after each action (only
             with ``video_camera``), chunks: list of (t, (T_p, D_a) array) (only with ``record_chunks``),
             n_plans (int: predict_action calls, ceil(steps / T_a) plus any in the tail),
@@ -193,6 +206,8 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=Non
         hint = (f" Make the env with make_env(..., camera_names={cams}) for the images." if cams else "")
         raise ValueError(f"run_rollout: policy.obs_keys asks for {missing}, which this env's observations lack. "
                          f"They have: {', '.join(sorted(obs))}.{hint}")
+    space = action_space(policy)
+    check_action_space(space, env)
     policy.reset()
     history = ObsHistory(policy.n_obs_steps)
     history.reset(obs)
@@ -210,10 +225,12 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=Non
             with torch.no_grad():
                 out = policy.predict_action(history.stacked(keys))
             plan_times.append(time.perf_counter() - start)
-            plan = _check_plan(out, n_act, env.action_dim)
+            plan = _check_plan(out, n_act, POLICY_ACTION_DIM.get(space, env.action_dim))
+            if space == "absolute":   # rotation 6D -> axis-angle: the (T_a, 7) goals the env takes
+                plan = to_env_action(plan)
             if record_chunks:
-                pred = out.get("action_pred", out["action"])
-                chunks.append((t + tail, pred[0].detach().cpu().numpy().astype(np.float64)))
+                pred = out.get("action_pred", out["action"])[0].detach().cpu().numpy().astype(np.float64)
+                chunks.append((t + tail, to_env_action(pred) if space == "absolute" else pred))
         action, plan = plan[0], plan[1:]
         executed.append(action)
         raw, _, _, _ = env.step(action)
@@ -234,7 +251,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=Non
     result = dict(seed=int(seed), success=first_success is not None, steps=int(t), first_success_step=first_success,
                   tail_steps=int(tail),
                   eef_pos=np.asarray(eef), actions=np.asarray(executed).reshape(-1, env.action_dim),
-                  action_change=action_change(np.asarray(executed[:t])), n_plans=len(plan_times),
+                  action_change=action_change(np.asarray(executed[:t]), CHANGE_DIMS[space]), n_plans=len(plan_times),
                   inference_ms=1000.0 * float(np.mean(plan_times)) if plan_times else 0.0)
     if frames is not None:
         result["frames"] = frames
@@ -319,7 +336,8 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
         max_steps: actions per episode; default :data:`DEFAULT_MAX_STEPS` (Lift 200, Stack 400 at 20 Hz).
         video_episodes: film the first this many episodes from ``video_camera`` (see :func:`run_rollout`)
             at ``video_size``; the policy's cameras stay at ``camera_size``; other episodes film nothing.
-        env: an env to reuse (its cameras must cover the policy's); by default one is made and closed.
+        env: an env to reuse (its cameras must cover the policy's, its controller take the policy's
+            action space); by default one is made and closed.
 
     Returns:
         a dict; everything in it but ``"videos"`` is JSON-serialisable (:func:`without_videos`):
@@ -349,10 +367,14 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
                          f"{type(env).__name__!r} or an env made with make_env({task!r}).")
     if own_env:
         extra = {"has_offscreen_renderer": True} if video_episodes and not camera_names else {}
-        env = make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=camera_size, **extra)
-    tracker = StackPhaseTracker() if task == "Stack" else None
-    # Lift's phase is only for the video's label, so only the filmed episodes pay for it
-    film_tracker = tracker or (PhaseTracker(lift_phase, LIFT_PHASES) if task == "Lift" else None)
+        env = make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=camera_size,
+                       action_space=action_space(policy), **extra)
+    else:
+        check_action_space(action_space(policy), env)
+    spec = TASKS.get(task)
+    tracker = spec.tracker() if spec is not None and spec.failure_phases else None
+    # otherwise (Lift) the phase is only for the video's label, so only the filmed episodes pay for it
+    film_tracker = tracker or (spec.tracker() if spec is not None else None)
 
     from tqdm.auto import tqdm
 
@@ -399,6 +421,6 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
                   per_episode=episodes)
     if tracker is not None:
         failed = [e["failure_phase"] for e in episodes if not e["success"]]
-        result["failure_phases"] = {p: failed.count(p) for p in STACK_PHASES[:-1]}
+        result["failure_phases"] = {p: failed.count(p) for p in spec.phases[:-1]}
     result["videos"] = videos
     return result

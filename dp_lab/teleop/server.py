@@ -1,0 +1,112 @@
+"""The teleop page outside notebooks: ``python -m dp_lab teleop --task Lift`` serves it on localhost.
+
+The page (``static/page.html``) runs the widget's own front end over a WebSocket, so the keys, the
+gamepad, the buttons and the saved files are the same as in a notebook. The server listens on
+127.0.0.1 only, runs one :class:`TeleopSession`, and sends every frame to every open page.
+"""
+
+from __future__ import annotations
+
+import http
+import json
+import struct
+import threading
+import webbrowser
+from pathlib import Path
+
+from .controls import HELP
+from .session import TeleopSession
+
+__all__ = ["serve", "TeleopServer"]
+
+STATIC = Path(__file__).parent / "static"
+FILES = {"/": ("page.html", "text/html"), "/teleop.js": ("teleop.js", "text/javascript"),
+         "/teleop.css": ("teleop.css", "text/css")}
+
+
+class TeleopServer:
+    """A TeleopSession behind an HTTP + WebSocket server on 127.0.0.1:``port`` (0: any free port)."""
+
+    def __init__(self, port: int = 8765, **session_kwargs):
+        from websockets.sync.server import serve as ws_serve
+
+        self.clients: set = set()
+        self.lock = threading.Lock()
+        self.session = TeleopSession(on_frame=self._frame, **session_kwargs)
+        try:
+            self.server = ws_serve(self._client, "127.0.0.1", port, process_request=self._http, compression=None,
+                                   max_size=2**20)
+        except OSError as exc:
+            self.session.close()
+            raise OSError(exc.errno, f"can't listen on 127.0.0.1:{port} ({exc.strerror}); pass --port with "
+                          "a free port, or 0 for any") from None
+        self.port = self.server.socket.getsockname()[1]
+        self.url = f"http://127.0.0.1:{self.port}/"
+        self.thread = threading.Thread(target=self.server.serve_forever, name="dp_lab-teleop-http", daemon=True)
+        self.thread.start()
+
+    def _http(self, connection, request):
+        path = request.path.split("?")[0]
+        if path == "/ws":
+            return None                                   # the WebSocket handshake goes on
+        if path == "/favicon.ico":
+            return connection.respond(http.HTTPStatus.NO_CONTENT, "")
+        if path not in FILES:
+            return connection.respond(http.HTTPStatus.NOT_FOUND, f"no such page: {path}\n")
+        name, kind = FILES[path]
+        response = connection.respond(http.HTTPStatus.OK, (STATIC / name).read_text())
+        del response.headers["Content-Type"]
+        response.headers["Content-Type"] = f"{kind}; charset=utf-8"
+        response.headers["Cache-Control"] = "no-store"
+        return response
+
+    def _client(self, ws) -> None:
+        with self.lock:
+            self.clients.add(ws)
+        try:
+            for text in ws:
+                msg = json.loads(text)
+                if msg.get("type") == "hello":
+                    self._send(ws, json.dumps({"type": "config", "help": HELP, "size": self.session.size}))
+                    msg = {"type": "frame"}
+                self.session.send(msg)
+        finally:
+            with self.lock:
+                self.clients.discard(ws)
+
+    def _send(self, ws, data) -> None:
+        try:
+            ws.send(data)
+        except Exception:  # noqa: BLE001 - a page that closed; it is dropped from the clients
+            with self.lock:
+                self.clients.discard(ws)
+
+    def _frame(self, jpeg: bytes, status: dict) -> None:
+        head = json.dumps({"type": "frame", "status": status}).encode()
+        data = struct.pack(">I", len(head)) + head + jpeg
+        with self.lock:
+            clients = list(self.clients)
+        for ws in clients:
+            self._send(ws, data)
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.thread.join(5)
+        self.session.close()
+
+
+def serve(task: str = "Lift", robot: str = "Panda", out: str = "demos/human.hdf5", size: int = 128,
+          port: int = 8765, open_browser: bool = True) -> None:
+    """Serve the teleop page until Ctrl-C; saved demos go to ``out``."""
+    server = TeleopServer(port=port, task=task, robot=robot, out=out, size=size)
+    print(f"teleop: {task} on {robot}, demos -> {out}; open {server.url} (Ctrl-C stops)", flush=True)
+    if open_browser:
+        webbrowser.open(server.url)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:                # Ctrl-C is how a session ends: every saved demo is in the file
+        pass
+    finally:
+        saved = server.session.saved_now
+        server.close()
+    print(f"teleop stopped: {saved} demo{'s' if saved != 1 else ''} saved this session to {out}", flush=True)
