@@ -82,8 +82,7 @@ def hold(session, frames, keys, steps, seq):
     frames.wait(lambda s: s["steps"] >= start + steps)
     session.send({"type": "input", "seq": seq + 1, "keys": []})
     n = len(frames.all)
-    time.sleep(0.6)
-    frames.wait(lambda s: True)
+    frames.wait(lambda s: not s["active"])
     return frames.last(), len(frames.all) - n
 
 
@@ -111,7 +110,7 @@ def test_a_session_drives_records_and_saves_a_robosuite_demo(tmp_path):
         assert frames.last()["steps"] == n_still                                    # nothing held: paused
         s.send({"type": "toggle", "seq": 5})
         frames.wait(lambda st: st["gripper"] == "closed" and st["steps"] > n_still)
-        time.sleep(0.8)
+        frames.wait(lambda st: not st["active"])                                    # the settle has run
         s.send({"type": "save"})
         assert "not a success" in frames.wait(lambda st: st["message"] != "")["message"]
         assert not out.exists()
@@ -293,6 +292,11 @@ def status(page):
     return page.evaluate("window.dpTeleop.status")
 
 
+def wait_idle(page, timeout=20000):
+    """Until the session has stopped stepping (input released and its settle steps run)."""
+    page.wait_for_function("window.dpTeleop.status && !window.dpTeleop.status.active", timeout=timeout)
+
+
 def wait_steps(page, n, timeout=20000):
     page.wait_for_function(f"window.dpTeleop.status && window.dpTeleop.status.steps >= {n}", timeout=timeout)
 
@@ -316,7 +320,7 @@ def test_the_page_in_chromium_drives_the_arm_by_keys_and_gamepad_and_saves_a_dem
         page.keyboard.down("w")
         wait_steps(page, 12)
         page.keyboard.up("w")
-        page.wait_for_timeout(600)
+        wait_idle(page)
         s1 = status(page)
         d = np.array(s1["eef"]) - s0["eef"]
         assert d[0] < -0.03 and abs(d[1]) < 0.01, d                                   # W: away from the viewer
@@ -324,7 +328,7 @@ def test_the_page_in_chromium_drives_the_arm_by_keys_and_gamepad_and_saves_a_dem
         page.keyboard.down("d")
         wait_steps(page, s1["steps"] + 10)
         page.keyboard.up("d")
-        page.wait_for_timeout(600)
+        wait_idle(page)
         s2 = status(page)
         assert s2["eef"][1] - s1["eef"][1] > 0.02                                     # D: to the right (+y)
         page.keyboard.press(" ")
@@ -335,13 +339,13 @@ def test_the_page_in_chromium_drives_the_arm_by_keys_and_gamepad_and_saves_a_dem
         page.wait_for_function("window.dpTeleop.device === 'gamepad'")
         wait_steps(page, status(page)["steps"] + 10)
         page.evaluate("window.__pad.axes[1] = 0.04")                                  # inside the dead zone
-        page.wait_for_timeout(600)
+        wait_idle(page)
         s3 = status(page)
         assert s3["eef"][0] - s2["eef"][0] < -0.02
         page.evaluate("window.__pad.buttons[0] = {value: 1, pressed: true}")
         page.wait_for_function("window.dpTeleop.status.gripper === 'open'")
         page.evaluate("window.__pad.buttons[0] = {value: 0, pressed: false}")
-        page.wait_for_timeout(800)
+        wait_idle(page)
         steps = status(page)["steps"]
         assert page.is_disabled(".dp-teleop-save")                                   # not a success: not offered
         page.check(".dp-teleop-force")
@@ -387,7 +391,7 @@ def test_the_widget_in_jupyterlab_and_notebook_7_drives_the_arm(browser, tmp_pat
         page.keyboard.down("w")
         wait_steps(page, 12)
         page.keyboard.up("w")
-        page.wait_for_timeout(600)
+        wait_idle(page)
         d = np.array(status(page)["eef"]) - s0["eef"]
         assert d[0] < -0.03 and abs(d[1]) < 0.01, d
         page.keyboard.press(" ")

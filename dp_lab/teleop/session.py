@@ -242,11 +242,13 @@ class TeleopSession:
         self._show(self.env._get_observations(force_update=True))
 
     def status(self) -> dict:
-        """What the front end shows: episode, steps, time, success, demos saved."""
+        """What the front end shows: episode, steps, time, success, demos saved, and whether steps are
+        still coming (``active``: an input held, or the settle after one)."""
         return {"task": self.task.name, "robot": self.robot, "seed": self.seed, "steps": self.steps,
                 "elapsed_s": 0.0 if self.started is None else round(time.perf_counter() - self.started, 1),
                 "success": bool(self.env._check_success()), "gripper": "closed" if self.gripper_closed else "open",
                 "saved": dict(self.saved), "out": str(self.out), "seq": self.seq, "message": self.message,
+                "active": bool(self._moving() or self.settle > 0),       # False: the arm is at rest, no steps coming
                 "eef": [round(float(v), 4) for v in self._eef], "size": self.size, **self.timing}
 
     def _show(self, obs: dict) -> None:
