@@ -379,9 +379,15 @@ PRESETS: dict[str, Config] = {
                           train=TrainConfig(batch_size=64, num_steps=6000, warmup_steps=100),
                           data=DataConfig(task="Stack"), name="stack_image"),
     # PickPlaceCan (the paper's "Can") from low-dim obs (the can's pose and the gripper): the
-    # stack_lowdim recipe; a demo is 1.7x a Stack demo's length and has as many stages.
+    # stack_lowdim network; a demo is 1.7x a Stack demo's length and has as many stages. 4,000 steps
+    # gave 60% on the evaluation seeds, 6,000 (22 minutes on 2 quiet cores) 86%.
     "can_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
-                         train=TrainConfig(num_steps=4000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
+                         train=TrainConfig(num_steps=6000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
+    # NutAssemblySquare (the paper's "Square") from low-dim obs (the nut's pose and the gripper): the
+    # same network; 10,000 steps (about 37 minutes on 2 quiet cores), inside a 60-minute budget.
+    "square_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                            train=TrainConfig(num_steps=10000), data=DataConfig(task="NutAssemblySquare"),
+                            name="square_lowdim"),
     # Lift from low-dim obs with the transformer (DP-T) in place of the U-Net: a network of about the
     # lift_lowdim U-Net's size (4 layers of width 128: 1.2M parameters against 1.4M), with the paper's
     # DP-T optimiser (betas 0.9/0.95, weight decay 1e-3 on its Linear and attention weights only, the

@@ -115,3 +115,9 @@ register(
     Exercise("06.3", "steps of the 5 sample demos where consecutive axis-angle goals jump by more than pi", 15, 40),
     Exercise("06.4", "parameters of the paper's DP-T with 12 layers, in millions", 13, 13.4),
 )
+
+register(   # 07_benchmark
+    Exercise("07.1", "steps of the first mh 'worse' Square episode over the ph expert's on the same seed", 1.3, 2.5, "x"),
+    Exercise("07.2", "successes of the shipped Can policy at T_a = 4 on the 10 study episodes from seed 2,000,000", 7, 10),
+    Exercise("07.3", "share of the shipped Square record's failed episodes that stopped at release", 30, 70, "%"),
+)
