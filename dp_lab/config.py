@@ -384,7 +384,8 @@ PRESETS: dict[str, Config] = {
     "can_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                          train=TrainConfig(num_steps=6000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
     # NutAssemblySquare (the paper's "Square") from low-dim obs (the nut's pose and the gripper): the
-    # same network; 10,000 steps (about 37 minutes on 2 quiet cores), inside a 60-minute budget.
+    # same network; 10,000 steps (34 minutes measured on 2 cores, 5 of them shared with an evaluation),
+    # inside a 60-minute budget.
     "square_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                             train=TrainConfig(num_steps=10000), data=DataConfig(task="NutAssemblySquare"),
                             name="square_lowdim"),
