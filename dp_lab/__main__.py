@@ -164,7 +164,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
     res = evaluate_checkpoint(a.checkpoint, episodes=a.episodes, seed=a.seed, video=a.video, json_path=a.json,
                               video_episodes=a.video_episodes, sampler=a.sampler,
                               num_inference_steps=a.inference_steps, n_action_steps=a.action_steps,
-                              max_steps=a.max_steps, overwrite=a.overwrite, video_size=a.video_size)
+                              max_steps=a.max_steps, overwrite=a.overwrite, video_size=a.video_size,
+                              workers=a.workers)
     lo, hi = res["ci95"]
     print(f"success {res['successes']}/{res['episodes']} = {res['success_rate']:.0%} (95% CI {lo:.0%}-{hi:.0%}), "
           f"mean length {res['mean_steps']:.0f} steps, {res['episodes_per_minute']:.1f} episodes/min")
@@ -212,12 +213,13 @@ def cmd_study(a: argparse.Namespace) -> int:
     a.seed = studies.STUDY_SEEDS_START if a.seed is None else a.seed
     if a.which == "horizon":
         values = a.values or [1, 2, 4, 8, policy.horizon - policy.n_obs_steps + 1]
-        out = studies.horizon_study(policy, task, values, episodes=a.episodes, seed_start=a.seed, robot=robot)
+        out = studies.horizon_study(policy, task, values, episodes=a.episodes, seed_start=a.seed, robot=robot,
+                                    workers=a.workers)
         fig = viz.plot_study(out, "n_action_steps", "action horizon T_a", "mean_action_change",
                              "action change per step (lower: smoother)")
     elif a.which == "steps":
         out = studies.inference_steps_study(policy, task, a.values or [1, 2, 5, 10, 100], episodes=a.episodes,
-                                            seed_start=a.seed, robot=robot)
+                                            seed_start=a.seed, robot=robot, workers=a.workers)
         fig = viz.plot_study(out, "num_inference_steps", "DDIM denoising steps", "inference_ms",
                              "ms per action chunk", log_x=True)
     else:
@@ -423,6 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--inference-steps", type=_int(1, 100_000), default=None)
     c.add_argument("--action-steps", type=_int(1, 1024), default=None, help="T_a to execute per chunk (default: config)")
     c.add_argument("--max-steps", type=_int(1, 100_000), default=None)
+    c.add_argument("--workers", type=_int(1, 256), default=1, help="processes playing episodes, a core each "
+                   "(same results as 1, seed for seed)")
     _overwrite(c)
     c.set_defaults(func=cmd_eval)
 
@@ -470,7 +474,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="design: a task's replay buffer (with action_abs); default: recorded under --work/<task>")
     c.add_argument("--study-episodes", type=_int(0, 100_000), default=20,
                    help="design: study-seed episodes per run, on which the runs to ship are picked")
-    c.add_argument("--workers", type=_int(1, 64), default=2, help="design: cells trained at once, a core each")
+    c.add_argument("--workers", type=_int(1, 64), default=2, help="design: cells trained at once, a core each; "
+                   "horizon, steps: processes playing episodes (the same results as one)")
     c.add_argument("--obs", choices=["lowdim", "image"], default="lowdim",
                    help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only)")
     c.add_argument("--backbones", nargs="+", choices=["unet", "transformer"], default=["unet", "transformer"],

@@ -45,14 +45,16 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
                         video: str | None = None, json_path: str | None = None, video_episodes: int = 4,
                         sampler: str | None = None, num_inference_steps: int | None = None,
                         n_action_steps: int | None = None, max_steps: int | None = None,
-                        progress: bool = True, overwrite: bool = False, video_size: int | None = None) -> dict:
+                        progress: bool = True, overwrite: bool = False, video_size: int | None = None,
+                        workers: int = 1) -> dict:
     """Evaluate ``checkpoint``'s EMA policy; returns the JSON-ready result (videos written, not returned).
 
     ``video`` (.mp4) and ``json_path`` are checked before any episode runs; they replace existing
     files only with ``overwrite``, and only ones dp_lab wrote as a video and an evaluation. The video
     films the first ``video_episodes`` from dp_lab's overview camera at ``video_size`` px (default
     :data:`dp_lab.sim.video_camera.VIDEO_SIZE`, 256), tiled 2x2 for four; the policy still sees its
-    own cameras at the size it trained on.
+    own cameras at the size it trained on. ``workers`` processes play the episodes
+    (:mod:`dp_lab.sim.parallel`), with the serial run's results, seed for seed.
     """
     from . import safety
     from .checkpoint import load_policy
@@ -64,6 +66,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
 
     check_count("episodes", episodes, 1, 100_000)
     check_count("video_episodes", video_episodes, 0, 100_000)
+    check_count("workers", workers, 1, 256)
     if seed is not None:
         check_count("seed", seed, 0, 2**31 - 1 - episodes)
     if max_steps is not None:
@@ -82,14 +85,14 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     with torch.no_grad():
         res = evaluate(policy, task=cfg.data.task, robot=cfg.data.robot, n_episodes=episodes, seed_start=seed, max_steps=max_steps,
                        camera_size=camera_size_of(policy), video_episodes=n_video, video_size=video_size,
-                       progress=progress)
+                       progress=progress, workers=workers)
     if video:
         save_video(res, vid_out)
     out = without_videos(res)
     out.update(checkpoint=str(checkpoint), config=cfg.name,
                sampler=getattr(policy, "_sampler", None) or cfg.scheduler.sampler,
                num_inference_steps=getattr(policy, "_inference_steps", None) or cfg.scheduler.num_inference_steps,
-               n_action_steps=policy.n_action_steps, machine=f"{platform.processor() or platform.machine()}, "
+               n_action_steps=policy.n_action_steps, workers=workers, machine=f"{platform.processor() or platform.machine()}, "
                f"{os.cpu_count()} CPUs, torch {torch.__version__}")
     if json_out:
         safety.write_json(json_out, out)

@@ -34,14 +34,16 @@ AMBIGUOUS_SEEDS_START = 3_000_000  # where modes_study looks for a start the dem
 
 
 def _sweep(policy, task: str, settings: list[dict], episodes: int, seed_start: int, max_steps: int | None,
-           robot: str, progress: bool) -> list[dict]:
-    """Evaluate ``policy`` once per setting (configure_inference kwargs) on the same seeds."""
+           robot: str, progress: bool, workers: int = 1) -> list[dict]:
+    """Evaluate ``policy`` once per setting (configure_inference kwargs) on the same seeds, in one env
+    or (``workers`` > 1) in that many processes, with the same results."""
     from .sim.envs import make_env
     from .sim.rollout import action_space, camera_names_for, camera_size_of, evaluate, without_videos
 
     cams = camera_names_for(policy.obs_keys)
     size = camera_size_of(policy)
-    env = make_env(task, robot=robot, camera_names=cams, camera_size=size, action_space=action_space(policy))
+    env = None if workers > 1 else make_env(task, robot=robot, camera_names=cams, camera_size=size,
+                                            action_space=action_space(policy))
     saved = (policy.n_action_steps, getattr(policy, "_sampler", None), getattr(policy, "_inference_steps", None))
     rows = []
     try:
@@ -49,20 +51,21 @@ def _sweep(policy, task: str, settings: list[dict], episodes: int, seed_start: i
             policy.configure_inference(**setting)
             res = without_videos(evaluate(policy, task=task, n_episodes=episodes, seed_start=seed_start,
                                           max_steps=max_steps, robot=robot, camera_size=size, progress=progress,
-                                          env=env))
+                                          env=env, workers=workers))
             rows.append({**setting, **{k: res[k] for k in ("success_rate", "successes", "episodes", "ci95",
                                                           "mean_steps", "mean_action_change", "inference_ms",
                                                           "episodes_per_minute")},
                          "per_episode": res["per_episode"]})
     finally:
-        env.close()
+        if env is not None:
+            env.close()
         policy.n_action_steps, policy._sampler, policy._inference_steps = saved
     return rows
 
 
 def horizon_study(policy, task: str = "Stack", action_steps: Sequence[int] = (1, 2, 4, 8, 15), episodes: int = 20,
                   seed_start: int = STUDY_SEEDS_START, max_steps: int | None = None, robot: str = "Panda",
-                  progress: bool = True) -> list[dict]:
+                  progress: bool = True, workers: int = 1) -> list[dict]:
     """Success and smoothness for each T_a in ``action_steps``, on the same ``episodes`` seeds.
 
     T_a can be at most T_p - T_o + 1 (15 for T_p = 16, T_o = 2): the executed actions start at the
@@ -78,12 +81,12 @@ def horizon_study(policy, task: str = "Stack", action_steps: Sequence[int] = (1,
         raise ValueError(f"horizon_study: T_a {bad} out of range; with T_p={policy.horizon} and "
                          f"T_o={policy.n_obs_steps} it must be in [1, {limit}]")
     return _sweep(policy, task, [{"n_action_steps": int(k)} for k in action_steps], episodes, seed_start,
-                  max_steps, robot, progress)
+                  max_steps, robot, progress, workers)
 
 
 def inference_steps_study(policy, task: str = "Stack", steps: Sequence[int] = (1, 2, 5, 10, 100),
                           episodes: int = 20, seed_start: int = STUDY_SEEDS_START, max_steps: int | None = None,
-                          robot: str = "Panda", progress: bool = True) -> list[dict]:
+                          robot: str = "Panda", progress: bool = True, workers: int = 1) -> list[dict]:
     """Success and latency (ms per action chunk, batch 1, one thread) for DDIM with each step count.
 
     Returns one row per count: sampler, num_inference_steps, and the fields of :func:`horizon_study`.
@@ -94,7 +97,7 @@ def inference_steps_study(policy, task: str = "Stack", steps: Sequence[int] = (1
         raise ValueError(f"inference_steps_study: step counts {bad} out of range [1, {train_steps}] "
                          f"(the training schedule's num_train_timesteps)")
     return _sweep(policy, task, [{"sampler": "ddim", "num_inference_steps": int(k)} for k in steps], episodes,
-                  seed_start, max_steps, robot, progress)
+                  seed_start, max_steps, robot, progress, workers)
 
 
 # ---------------------------------------------------------------------------------------------------

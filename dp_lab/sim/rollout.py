@@ -327,7 +327,7 @@ def without_videos(result: dict) -> dict:
 def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_start: int = EVAL_SEEDS_START,
              max_steps: int | None = None, robot: str = "Panda", camera_names: Sequence[str] | None = None,
              camera_size: int = 84, video_episodes: int = 0, video_camera=OVERVIEW, video_size: int = VIDEO_SIZE,
-             progress: bool = True, env=None) -> dict:
+             progress: bool = True, env=None, workers: int = 1) -> dict:
     """Success rate of ``policy`` on ``n_episodes`` seeded episodes, seeds ``seed_start + i``.
 
     Args:
@@ -338,12 +338,15 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
             at ``video_size``; the policy's cameras stay at ``camera_size``; other episodes film nothing.
         env: an env to reuse (its cameras must cover the policy's, its controller take the policy's
             action space); by default one is made and closed.
+        workers: processes to run the episodes in (:mod:`dp_lab.sim.parallel`), each with its own env
+            and a copy of ``policy``; the results (and videos) are the serial run's, seed for seed.
 
     Returns:
         a dict; everything in it but ``"videos"`` is JSON-serialisable (:func:`without_videos`):
             task, n_episodes, seed_start, max_steps, success_rate, successes, episodes, ci95 [lo, hi]
             (Wilson), mean_steps (all episodes), mean_steps_success (None if none succeeded),
-            episodes_per_minute (wall clock of the episodes, env build excluded), inference_ms (mean per
+            episodes_per_minute (wall clock of the episodes; the env build excluded, but with
+            workers > 1 their start-up counts), inference_ms (mean per
             plan), mean_action_change (:func:`action_change`, mean over episodes),
             per_episode [{seed, success, steps, action_change}] (Stack adds failure_phase: the furthest
             of STACK_PHASES a failed episode reached, None on success), failure_phases (Stack: counts);
@@ -365,44 +368,44 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
     if not own_env and type(env).__name__ != task:
         raise ValueError(f"evaluate: task={task!r} but the env passed is a {type(env).__name__}; pass task="
                          f"{type(env).__name__!r} or an env made with make_env({task!r}).")
-    if own_env:
-        extra = {"has_offscreen_renderer": True} if video_episodes and not camera_names else {}
-        env = make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=camera_size,
-                       action_space=action_space(policy), **extra)
-    else:
-        check_action_space(action_space(policy), env)
+    if not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"evaluate: workers must be an int >= 1, got {workers!r}.")
+    if workers > 1 and not own_env:
+        raise ValueError("evaluate: workers > 1 makes an env in each process; pass env=None")
     spec = TASKS.get(task)
-    tracker = spec.tracker() if spec is not None and spec.failure_phases else None
-    # otherwise (Lift) the phase is only for the video's label, so only the filmed episodes pay for it
-    film_tracker = tracker or (spec.tracker() if spec is not None else None)
+    env_kwargs = dict(robot=robot, camera_names=tuple(camera_names), camera_size=camera_size,
+                      action_space=action_space(policy))
+    if video_episodes and not camera_names:
+        env_kwargs["has_offscreen_renderer"] = True
+    jobs = [(int(seed_start) + i, i < video_episodes) for i in range(n_episodes)]
+    play = dict(max_steps=max_steps, video_camera=video_camera, video_size=video_size)
 
     from tqdm.auto import tqdm
 
+    if workers == 1 and own_env:
+        env = make_env(task, **env_kwargs)
+    elif workers == 1:
+        check_action_space(action_space(policy), env)
+    bar = tqdm(total=n_episodes, desc=f"eval {task}", disable=not progress)
     episodes, videos, plan_ms, n_plans = [], [], [], 0
     start = time.perf_counter()
     try:
-        with torch_threads(1):  # batch-1 inference: one thread is faster, see dp_lab.runtime
-            bar = tqdm(range(n_episodes), desc=f"eval {task}", disable=not progress)
-            for i in bar:
-                seed = int(seed_start) + i
-                filmed = i < video_episodes
-                if (on_step := film_tracker if filmed else tracker) is not None:
-                    on_step.reset()
-                r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if filmed else None,
-                                video_size=video_size, on_step=on_step)
-                ep = dict(seed=seed, success=bool(r["success"]), steps=int(r["steps"]),
-                          action_change=r["action_change"])
-                if tracker is not None:
-                    ep["failure_phase"] = None if r["success"] else tracker.furthest
-                episodes.append(ep)
-                if "frames" in r:
-                    videos.append(dict(seed=seed, success=ep["success"], frames=r["frames"],
-                                       phase=film_tracker.furthest if film_tracker is not None else None))
-                plan_ms.append(r["inference_ms"] * r["n_plans"])
-                n_plans += r["n_plans"]
-                bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/{len(episodes)}")
+        if workers > 1:
+            from .parallel import play_in_workers
+            played = play_in_workers(policy, task, env_kwargs, jobs, play, min(workers, n_episodes))
+        else:
+            played = _play_serial(env, policy, task, jobs, play)
+        for ep, video, ms, plans in played:   # in seed order, whichever way they were played
+            episodes.append(ep)
+            if video is not None:
+                videos.append(video)
+            plan_ms.append(ms)
+            n_plans += plans
+            bar.update(1)
+            bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/{len(episodes)}")
     finally:
-        if own_env:
+        bar.close()
+        if own_env and env is not None:
             env.close()
     elapsed = time.perf_counter() - start
 
@@ -419,8 +422,43 @@ def evaluate(policy: Policy, task: str = "Lift", n_episodes: int = 50, seed_star
                   episodes_per_minute=60.0 * n_episodes / elapsed if elapsed > 0 else float("inf"),
                   inference_ms=float(sum(plan_ms) / n_plans) if n_plans else 0.0,
                   per_episode=episodes)
-    if tracker is not None:
+    if spec is not None and spec.failure_phases:
         failed = [e["failure_phase"] for e in episodes if not e["success"]]
         result["failure_phases"] = {p: failed.count(p) for p in spec.phases[:-1]}
     result["videos"] = videos
     return result
+
+
+def _play_serial(env, policy, task: str, jobs, play: dict):
+    """(episode, video, plan ms, plans) for each (seed, filmed) job, in this process, in ``env``."""
+    with torch_threads(1):  # batch-1 inference: one thread is faster, see dp_lab.runtime
+        for seed, filmed in jobs:
+            yield play_episode(env, policy, task, seed, filmed, **play)
+
+
+def play_episode(env, policy, task: str, seed: int, filmed: bool, max_steps: int, video_camera=OVERVIEW,
+                 video_size: int = VIDEO_SIZE) -> tuple[dict, dict | None, float, int]:
+    """One evaluation episode: (its per_episode row, its video or None, total plan ms, plans made).
+
+    The row is {seed, success, steps, action_change}, plus failure_phase for a task with failure
+    phases (Stack); the video {seed, success, phase, frames} when ``filmed``. Everything an episode
+    gives depends on ``seed`` alone (:func:`run_rollout` reseeds the env and torch), not on which
+    episodes the env played before, so episodes may run in any process in any order.
+    """
+    spec = TASKS.get(task)
+    tracker = spec.tracker() if spec is not None and spec.failure_phases else None
+    # otherwise (Lift) the phase is only for the video's label, so only the filmed episodes pay for it
+    if tracker is None and filmed and spec is not None:
+        tracker = spec.tracker()
+    if tracker is not None:
+        tracker.reset()
+    r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if filmed else None,
+                    video_size=video_size, on_step=tracker)
+    ep = dict(seed=int(seed), success=bool(r["success"]), steps=int(r["steps"]), action_change=r["action_change"])
+    if spec is not None and spec.failure_phases:
+        ep["failure_phase"] = None if r["success"] else tracker.furthest
+    video = None
+    if "frames" in r:
+        video = dict(seed=int(seed), success=ep["success"], frames=r["frames"],
+                     phase=tracker.furthest if tracker is not None else None)
+    return ep, video, r["inference_ms"] * r["n_plans"], r["n_plans"]
