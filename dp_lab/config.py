@@ -219,9 +219,13 @@ class TrainConfig:
     sample_every: int = 250            # steps between sampled-action MSE on a fixed training batch
     checkpoint_every: int = 500        # steps between checkpoints (and one at the end)
     seed: int = 0                      # seeds torch, numpy and the data order
+    precision: str = "auto"            # "fp32", "bf16" (autocast), "fp16" (CUDA), or "auto": bf16 where it is
+                                       # faster (measured at start-up; dp_lab.precision), else fp32
 
     def __post_init__(self):
         _check_types(self)
+        _require(self.precision in ("auto", "fp32", "bf16", "fp16"), "TrainConfig.precision",
+                 f"{self.precision!r} is not auto, fp32, bf16 or fp16")
         steps = 100_000_000
         _at_most(self, {"batch_size": 65_536, "num_steps": steps, "grad_accum": 1024, "val_every": steps,
                         "sample_every": steps, "checkpoint_every": steps, "warmup_steps": steps, "lr": 10.0,

@@ -90,7 +90,7 @@ class ConditionalDiffusion(nn.Module):
         noisy = self.noise_scheduler.add_noise(action, noise, timesteps)
         pred = self.net(noisy, timesteps, cond)
         target = self.noise_scheduler.training_target(action, noise, timesteps)
-        return F.mse_loss(pred, target)
+        return F.mse_loss(pred.float(), target.float())   # in fp32 even under bf16 autocast
 
     @torch.no_grad()
     def sample(self, cond: torch.Tensor, sampler: str | None = None, num_inference_steps: int | None = None,

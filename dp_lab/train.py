@@ -11,6 +11,7 @@ import math
 import torch
 
 from .config import TrainConfig
+from .precision import autocast, choose_precision, grad_scaler
 
 __all__ = ["make_optimizer", "make_lr_schedule", "seed_everything"]
 
@@ -321,6 +322,10 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
     # a fixed training batch for the sampled-action MSE
     fixed_idx = list(range(0, len(train_ds), max(1, len(train_ds) // 64)))[:64]
     fixed = _to(torch.utils.data.default_collate([train_ds[i] for i in fixed_idx]), device)
+    first = lambda: _to(torch.utils.data.default_collate([train_ds[i] for i in range(tc.batch_size // world)]), device)
+    precision = choose_precision(tc.precision, policy, first, device, rank, world,
+                                 earlier=ckpt.get("meta", {}).get("precision") if ckpt else None, log=log)
+    scaler = grad_scaler(precision, device)
 
     def save(metrics):
         if rank != 0:
@@ -332,6 +337,7 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
             "meta": {"dataset": str(_Path(dataset)), "dataset_fingerprint": fingerprint,
                      "train_seconds": elapsed, "device": str(device),
                      "world_size": world, "train_episodes": len(train_ids), "val_episodes": len(val_ids),
+                     "precision": precision,
                      "metrics": metrics, "torch": str(torch.__version__)}})
 
     @torch.no_grad()
@@ -381,15 +387,17 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
             for batch in _loader(train_ds, batches, cfg.data.num_workers):
                 batch = _to(batch, device)
                 _check_finite(batch, step + 1)
-                loss = model(batch, generator=gen)
+                with autocast(precision, device):   # weights, optimiser, EMA and the loss stay fp32
+                    loss = model(batch, generator=gen)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"step {step + 1}: the loss is {loss.item()}; lower TrainConfig.lr?")
-                (loss / tc.grad_accum).backward()
+                scaler.scale(loss / tc.grad_accum).backward()
                 micro += 1
                 recent.append(loss.item())
                 if micro % tc.grad_accum:
                     continue
-                opt.step()
+                scaler.step(opt)
+                scaler.update()
                 opt.zero_grad(set_to_none=True)
                 sched.step()
                 ema.update(policy)
@@ -427,4 +435,5 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
             raise RuntimeError(f"DDP ranks ended with different weights: {[c.item() for c in all_checks]}")
         dist.barrier()
     return {"checkpoint": str(ckpt_path), "steps": step, "train_seconds": elapsed, "metrics": last,
-            "world_size": world, "shapes": shapes}
+            "world_size": world, "shapes": shapes, "precision": precision}
+
