@@ -102,3 +102,36 @@ def test_unet_config_validation():
         UnetConfig(down_dims=(60, 128))
     with pytest.raises(ValueError, match="kernel_size"):
         UnetConfig(kernel_size=4)
+
+
+@pytest.mark.parametrize("cin,cout", [(3, 64), (64, 64), (512, 512)])
+def test_bf16_autocast_conv_is_the_fp32_conv_to_bf16_precision(cin, cout):
+    """Under bf16 autocast every conv takes the GEMM path (see Conv1d.all_gemm_under_autocast): the
+    same convolution as nn.Conv1d in fp32, to bf16's ~3 significant digits, gradients fp32."""
+    torch.manual_seed(0)
+    conv = Conv1d(cin, cout, 5, padding=2)
+    x = torch.randn(4, cin, 8, requires_grad=True)
+    try:
+        Conv1d.use_gemm = False
+        ref = conv(x)
+        g_ref = torch.autograd.grad(ref.square().sum(), [x, conv.weight, conv.bias])
+    finally:
+        Conv1d.use_gemm = True
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y = conv(x)
+    assert y.dtype == torch.bfloat16
+    g = torch.autograd.grad(y.float().square().sum(), [x, conv.weight, conv.bias])
+    assert (y.float() - ref).abs().max() <= 0.02 * ref.abs().max()
+    for a, b in zip(g, g_ref):
+        assert a.dtype == torch.float32
+        assert (a - b).abs().max() <= 0.03 * b.abs().max()
+
+
+def test_bf16_unet_matches_fp32():
+    torch.manual_seed(0)
+    net = ConditionalUnet1D(7, global_cond_dim=20, down_dims=(64, 128, 256), diffusion_step_embed_dim=64)
+    x, t, c = torch.randn(8, 16, 7), torch.randint(0, 100, (8,)), torch.randn(8, 20)
+    ref = net(x, t, c)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y = net(x, t, c).float()
+    assert (y - ref).abs().max() <= 0.05 * ref.abs().max()

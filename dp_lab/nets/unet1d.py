@@ -35,6 +35,16 @@ from torch import nn
 __all__ = ["ConditionalUnet1D", "SinusoidalPosEmb", "Conv1dBlock", "ConditionalResidualBlock1D"]
 
 
+def _intel_cpu() -> bool:
+    """True on an Intel CPU, where torch's fp32 GEMM (MKL) outruns oneDNN's conv backward at these
+    shapes; on AMD it does not (see Conv1d). Read from /proc/cpuinfo; False where that is absent."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return "GenuineIntel" in f.read(4096)
+    except OSError:
+        return False
+
+
 class Conv1d(nn.Conv1d):
     """``nn.Conv1d`` that, on the CPU and for wide layers, runs as one matrix product.
 
@@ -48,15 +58,28 @@ class Conv1d(nn.Conv1d):
 
     #: Set to False to use ``nn.Conv1d.forward`` everywhere (the benchmark compares both).
     use_gemm: bool = True
+    #: fp32 training-size batches (more than 8 chunks) take the GEMM path only where it was measured
+    #: faster: on an Intel Xeon the paper-size training step ran 1.29x faster through it, on an AMD
+    #: EPYC 0.66x (torch's fp32 GEMM there reached 181 GFLOP/s, oneDNN's convs 230). Batch-1 chunks
+    #: (inference) take it on both: 1.27x at paper size on the EPYC.
+    gemm_for_training: bool = _intel_cpu()
     #: Layers with in_channels * out_channels at least this large take the GEMM path.
     gemm_min_size: int = 2 ** 17
+    #: Under bf16 autocast on the CPU every layer takes it: oneDNN's bf16 1D-conv backward is slower
+    #: than its fp32 one at these shapes (measured: the ``cpu`` preset's training step 0.77x fp32's
+    #: speed through oneDNN), while bf16 GEMMs run at several times the fp32 rate.
+    all_gemm_under_autocast: bool = True
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # x: (B, C_in, L)
         k = self.kernel_size[0]
+        bf16 = x.device.type == "cpu" and torch.is_autocast_enabled("cpu") and Conv1d.all_gemm_under_autocast
         wide = self.in_channels * self.out_channels >= Conv1d.gemm_min_size or self.in_channels < 16
+        wide = bf16 or (wide and (Conv1d.gemm_for_training or x.shape[0] <= 8))
         if not (Conv1d.use_gemm and wide and x.device.type == "cpu" and k > 1 and self.stride[0] == 1
                 and self.groups == 1 and self.dilation[0] == 1 and self.padding_mode == "zeros"):
             return super().forward(x)
+        if bf16:   # unfold the half-size copy; the GEMM would cast it anyway
+            x = x.to(torch.get_autocast_dtype("cpu"))
         p = self.padding[0]
         b, c, length = x.shape
         xp = F.pad(x, (p, p))
