@@ -54,3 +54,16 @@ def lowdim_files(tmp_path_factory):
                        progress=False)
     hdf5_to_zarr(h5, d / "low.zarr")
     return h5, d / "low.zarr"
+
+
+@pytest.fixture(autouse=True)
+def _sigint_left_as_found(request):
+    """A test that leaves SIGINT's handler changed (ignored, say) breaks every later Ctrl-C test, and
+    every subprocess started after it inherits an ignored SIGINT: name it, and put the handler back."""
+    import signal
+    before = signal.getsignal(signal.SIGINT)
+    yield
+    after = signal.getsignal(signal.SIGINT)
+    if after != before:
+        signal.signal(signal.SIGINT, before)
+        pytest.fail(f"{request.node.nodeid} left SIGINT's handler as {after!r} (it was {before!r})")

@@ -503,8 +503,9 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
     with _open(dataset) as src:
         keys = check_demos(src)[:n_demos]
         n_steps = sum(src["data"][k]["actions"].shape[0] for k in keys)
-        if workers is None:  # a worker starts in ~4 s (imports, env, GL context): small files use one
-            workers = min(os.cpu_count() or 1, len(keys), max(1, n_steps // 400))
+        if workers is None:  # a worker costs a start-up (~4 s: imports, env, GL context) and a frame ~15 ms a
+            # camera, so a second one pays from ~150 transitions (measured: 648 in 15.2 s on 2, 29.4 s on 1)
+            workers = min(os.cpu_count() or 1, len(keys), max(1, n_steps // 150))
         env_args = read_env_args(src)
         _check_cameras(env_args, camera_names, src["data"][keys[0]].attrs["model_file"], dataset)
         env_args_out = json.loads(json.dumps(env_args))

@@ -107,8 +107,6 @@ class ImageEncoder(nn.Module):
     def forward(self, images: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         if images.ndim != 4 or images.shape[-1] != 3:
             raise ValueError(f"ImageEncoder wants (B, H, W, 3) images, got {tuple(images.shape)}")
-        # crop the uint8 view first, then scale only the crop to [-1, 1]: the same values, a quarter
-        # of the bytes copied
-        x = crop(images.permute(0, 3, 1, 2), self.crop_size, random=self.training, generator=generator)
-        x = x.float() / 127.5 - 1.0   # (B, 3, c, c)
+        x = images.permute(0, 3, 1, 2).float() / 127.5 - 1.0   # (B, 3, H, W) in [-1, 1]
+        x = crop(x, self.crop_size, random=self.training, generator=generator)
         return self.out(self.keypoints(self.stages(self.stem(x))))
