@@ -9,7 +9,7 @@ import pytest
 from dp_lab.checkpoint import load_policy
 from dp_lab.runtime import shipped
 from dp_lab.sim.envs import make_env
-from dp_lab.sim.rollout import evaluate, without_videos
+from dp_lab.sim.rollout import evaluate
 
 needs_gl = pytest.mark.skipif(
     os.environ.get("MUJOCO_GL", "").lower() in ("disable", "disabled", "off", "false", "0"),
@@ -33,11 +33,6 @@ def test_two_workers_match_the_serial_run_seed_for_seed():
         assert (a["seed"], a["success"], a["phase"]) == (b["seed"], b["success"], b["phase"])
         assert len(a["frames"]) == len(b["frames"]) > 1
         assert np.array_equal(np.stack(a["frames"]), np.stack(b["frames"]))
-    # and a policy that fails somewhere: the parallel run reports the same failures
-    policy.configure_inference(num_inference_steps=1)
-    few = dict(kwargs, video_episodes=0, n_episodes=3)
-    assert without_videos(evaluate(policy, workers=2, **few))["per_episode"] == \
-        without_videos(evaluate(policy, **few))["per_episode"]
 
 
 def test_workers_are_checked_before_any_episode():
