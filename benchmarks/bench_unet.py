@@ -74,8 +74,8 @@ def gemm_peak(dtype: torch.dtype, n: int = 2048, reps: int = 5) -> float:
 class Setup:
     """One training configuration: a loss function over (actions, cond), its optimiser, its mode."""
 
-    def __init__(self, name, params, loss, opt, gemm: bool, precision: str):
-        self.name, self.params, self.loss, self.opt, self.gemm, self.precision = name, params, loss, opt, gemm, precision
+    def __init__(self, name, loss, opt, gemm: bool, precision: str):
+        self.name, self.loss, self.opt, self.gemm, self.precision = name, loss, opt, gemm, precision
 
     def step(self, batch) -> None:
         Conv1d.use_gemm = self.gemm
@@ -89,15 +89,15 @@ class Setup:
 
 def setups(preset: str, reference: str | None) -> list[Setup]:
     ours = build(preset)
-    out = [Setup("obvious fp32", ours.parameters(), ours.compute_loss,
+    out = [Setup("obvious fp32", ours.compute_loss,
                  torch.optim.AdamW(ours.parameters(), lr=1e-4), False, "fp32"),
-           Setup("ours fp32", ours.parameters(), ours.compute_loss,
+           Setup("ours fp32", ours.compute_loss,
                  torch.optim.AdamW(ours.parameters(), lr=1e-4, fused=True), True, "fp32")]
     bf16 = cpu_has_bf16()
     if bf16:
-        out.append(Setup("obvious bf16", ours.parameters(), ours.compute_loss,
+        out.append(Setup("obvious bf16", ours.compute_loss,
                          torch.optim.AdamW(ours.parameters(), lr=1e-4), False, "bf16"))
-        out.append(Setup("ours bf16", ours.parameters(), ours.compute_loss,
+        out.append(Setup("ours bf16", ours.compute_loss,
                          torch.optim.AdamW(ours.parameters(), lr=1e-4, fused=True), True, "bf16"))
     if reference:
         net, sched = build_reference(preset, reference), ours.noise_scheduler
@@ -107,9 +107,9 @@ def setups(preset: str, reference: str | None) -> list[Setup]:
             t = torch.randint(0, sched.num_train_timesteps, (a.shape[0],))
             return F.mse_loss(net(sched.add_noise(a, noise, t), t, global_cond=c).float(), noise)
         ref_opt = torch.optim.AdamW(net.parameters(), lr=1e-4)
-        out.append(Setup("reference fp32", net.parameters(), ref_loss, ref_opt, False, "fp32"))
+        out.append(Setup("reference fp32", ref_loss, ref_opt, False, "fp32"))
         if bf16:
-            out.append(Setup("reference bf16", net.parameters(), ref_loss, ref_opt, False, "bf16"))
+            out.append(Setup("reference bf16", ref_loss, ref_opt, False, "bf16"))
     return out
 
 

@@ -115,15 +115,16 @@ def choose_precision(asked: str, policy, first_batch: Callable[[], dict], device
     """The precision a training run uses, logged. For "auto" on a bf16 CPU, rank 0 times one forward
     and backward pass of ``first_batch()`` both ways, leaving no trace (the gradients are dropped and
     the global RNG put back), and every rank of a torchrun job takes its choice."""
+    made: list[dict] = []   # the batch, made on the first probe: resolve_precision probes only where it must
+
     def probe():
         rng = torch.get_rng_state()
-        policy(batch, generator=torch.Generator().manual_seed(0)).backward()
+        made or made.append(first_batch())
+        policy(made[0], generator=torch.Generator().manual_seed(0)).backward()
         policy.zero_grad(set_to_none=True)
         torch.set_rng_state(rng)
 
-    needs_probe = asked == "auto" and earlier is None and torch.device(device).type == "cpu" and cpu_has_bf16()
-    batch = first_batch() if needs_probe and rank == 0 else None
-    choice, why = resolve_precision(asked, device, probe=probe if batch is not None else None, earlier=earlier)
+    choice, why = resolve_precision(asked, device, probe=probe if rank == 0 else None, earlier=earlier)
     if world > 1:
         import torch.distributed as dist
         box = [choice]
