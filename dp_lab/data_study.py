@@ -148,7 +148,7 @@ def run_cell(cfg, zarr_path: Path, run_dir: Path, row: dict, episodes: int, seed
            "mean_steps": res["mean_steps"], "train_steps": cfg.train.num_steps, "batch_size": cfg.train.batch_size,
            "train_seconds": run["train_seconds"], "val_loss": run["metrics"].get("val_loss"),
            "eval_seconds": time.perf_counter() - t0, "inference_ms": res["inference_ms"], "machine": res["machine"],
-           "per_episode": res["per_episode"], "train_config": cfg.to_dict()}
+           "per_episode": res["per_episode"], "train_config": cfg.to_dict(), "precision": run["precision"]}
     if study_episodes:
         study = evaluate_checkpoint(run_dir / "checkpoint.pt", episodes=study_episodes, seed=STUDY_SEEDS_START,
                                     progress=progress, max_steps=max_steps, overwrite=True)

@@ -137,10 +137,18 @@ def _job_of(row: dict, cfg, zarr: Path, work: Path, episodes: int, seed_start: i
             "episodes": episodes, "seed_start": seed_start, "study_episodes": study_episodes, "max_steps": max_steps}
 
 
+def _precision_of(row: dict) -> str:
+    """The precision a row's run trained in: "auto" is timed at start-up and can choose differently on a
+    busy machine, so a rerun pins what the run used. Rows from before ``train.precision`` were fp32."""
+    if "precision" in row:
+        return row["precision"]
+    return row["train_config"]["train"].get("precision", "fp32")
+
+
 def rerun(result: dict, runs: Sequence[str], datasets: dict, work: str | Path, episodes: int,
           overrides: Sequence[str] = (), workers: int = 2, max_steps: int | None = None) -> list[dict]:
     """Train and evaluate ``runs`` (names of ``result``'s rows) again, exactly as the study did: each
-    row's recorded config (plus ``overrides``), on ``datasets`` {task: zarr}, ``workers`` at a time on
+    row's recorded config (plus ``overrides``) in the precision it trained in, on ``datasets`` {task: zarr}, ``workers`` at a time on
     one thread each, evaluated on the study's first ``episodes`` evaluation seeds. Returns their rows
     (:func:`dp_lab.data_study.run_cell`), in the order of ``runs``; notebook 06 retrains two Lift cells."""
     from .config import Config, with_overrides
@@ -155,7 +163,8 @@ def rerun(result: dict, runs: Sequence[str], datasets: dict, work: str | Path, e
         old = by_name[name]
         if old["task"] not in datasets:
             raise ValueError(f"rerun: {name} needs a dataset for {old['task']} (datasets={{task: zarr}})")
-        cfg = with_overrides(Config.from_dict(old["train_config"]), list(overrides))
+        cfg = with_overrides(Config.from_dict(old["train_config"]), [f"train.precision={_precision_of(old)}",
+                                                                      *overrides])
         row = {k: old[k] for k in ("run", "task", "obs", "backbone", "action_space", "train_seed", "config") if k in old}
         jobs.append(_job_of(row, cfg, Path(datasets[old["task"]]), Path(work), episodes, result["seed_start"], 0,
                             max_steps))

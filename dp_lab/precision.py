@@ -30,7 +30,6 @@ fp16 is for CUDA only (with a gradient scaler); a CPU has no fast fp16 path.
 from __future__ import annotations
 
 import contextlib
-import statistics
 import time
 from typing import Callable
 
@@ -68,9 +67,10 @@ def grad_scaler(precision: str, device: torch.device | str) -> "torch.amp.GradSc
     return torch.amp.GradScaler(device_type, enabled=precision == "fp16" and device_type == "cuda")
 
 
-def faster_of(step: Callable[[], None], repeats: int = 3) -> tuple[str, float]:
+def faster_of(step: Callable[[], None], repeats: int = 4) -> tuple[str, float]:
     """("bf16" or "fp32", speed-up of bf16): times ``step()`` (a forward and backward pass) in both,
-    interleaved, median of ``repeats`` after one warm-up each. ``step`` must leave no trace (the
+    interleaved, the fastest of ``repeats`` after one warm-up each (another job sharing the cores only
+    ever adds time, so the fastest is the least disturbed; a median flipped the choice under load). ``step`` must leave no trace (the
     caller zeroes the gradients and restores any RNG it draws from)."""
     times: dict[str, list[float]] = {"fp32": [], "bf16": []}
     for i in range(repeats + 1):
@@ -80,7 +80,7 @@ def faster_of(step: Callable[[], None], repeats: int = 3) -> tuple[str, float]:
                 step()
             if i:
                 times[name].append(time.perf_counter() - t0)
-    gain = statistics.median(times["fp32"]) / statistics.median(times["bf16"])
+    gain = min(times["fp32"]) / min(times["bf16"])
     return ("bf16" if gain >= MIN_GAIN else "fp32"), gain
 
 

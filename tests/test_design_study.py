@@ -55,8 +55,11 @@ def test_the_grid_gives_every_cell_the_same_seconds_and_reports_each_seed(lowdim
     for name, row in zip(names, again):
         old = next(r for r in res["rows"] if r["run"] == name)
         assert row["run"] == name and (tmp_path / "re" / "runs" / name / "checkpoint.pt").exists()
+        # "auto" precision is timed at start-up: the rerun pins the one the cell trained in
+        pinned = {**old["train_config"], "train": {**old["train_config"]["train"], "precision": old["precision"]}}
+        assert old["precision"] in ("fp32", "bf16") and row["precision"] == old["precision"]
         assert (row["train_steps"], row["train_config"], row["val_loss"]) == (
-            old["train_steps"], old["train_config"], old["val_loss"])
+            old["train_steps"], pinned, old["val_loss"])
         assert [(e["seed"], e["success"], e["steps"]) for e in row["per_episode"]] == [
             (e["seed"], e["success"], e["steps"]) for e in old["per_episode"][:1]]
     with pytest.raises(ValueError, match="no run named \\['Lift_unet_delta_seed7'\\]"):
