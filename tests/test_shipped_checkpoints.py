@@ -17,7 +17,7 @@ from dp_lab.evaluate import evaluate_checkpoint
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
 NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim", "lift_lowdim_5demos",
          "stack_lowdim_transformer", "stack_lowdim_absolute", "lift_lowdim_design_delta", "lift_lowdim_design_absolute",
-         "can_lowdim", "square_lowdim"]
+         "can_lowdim", "square_lowdim", "square_lowdim_mh"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -40,7 +40,8 @@ def test_record_and_file_agree(name):
 @pytest.mark.parametrize("name,n", [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_image", 1),
                                     ("mycobot_lowdim", 3), ("lift_lowdim_5demos", 2), ("stack_lowdim_transformer", 1),
                                     ("stack_lowdim_absolute", 2), ("lift_lowdim_design_delta", 2),
-                                    ("lift_lowdim_design_absolute", 1), ("can_lowdim", 2), ("square_lowdim", 1)])
+                                    ("lift_lowdim_design_absolute", 1), ("can_lowdim", 2), ("square_lowdim", 1),
+                                    ("square_lowdim_mh", 1)])
 def test_first_recorded_episodes_replay(name, n):
     """On the kind of CPU the records were made on, the first episodes replay step for step. On another
     (oneDNN picks other kernels, so the last bits of a float differ, and a closed loop amplifies them;
@@ -75,3 +76,21 @@ def test_the_5_demo_policy_is_the_data_studys_5_demo_cell():
     cell = [c for c in study["cells"] if (c["n_demos"], c["action_noise"]) == (5, 0.2)][0]
     assert rec["study_cell_eval"]["successes"] == cell["successes"]
     assert rec["eval"]["success_rate"] < 0.8   # what notebook 03 shows: the report's budget is not enough
+
+
+def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
+    """Notebook 07, section 5, and the README: the ph-like against the mh-like Square policy."""
+    from collections import Counter
+
+    ph, mh = (json.loads((CKPTS / f"{n}.json").read_text()) for n in ("square_lowdim", "square_lowdim_mh"))
+    assert ph["eval"]["seed_start"] == mh["eval"]["seed_start"]   # the same 50 episodes
+    assert (ph["eval"]["successes"], mh["eval"]["successes"]) == (38, 24)
+    assert mh["eval"]["ci95"][1] < ph["eval"]["ci95"][0]           # "the two intervals do not overlap"
+    assert (mh["eval"]["failure_phases"]["grasp"], ph["eval"]["failure_phases"]["grasp"]) == (14, 2)
+    assert all(e["steps"] == 400 for e in mh["eval_per_episode"] if not e["success"])
+    assert (round(mh["eval"]["mean_steps_success"]), round(ph["eval"]["mean_steps_success"])) == (262, 205)
+    pairs = Counter((a["success"], b["success"]) for a, b in zip(ph["eval_per_episode"], mh["eval_per_episode"]))
+    assert pairs == {(True, True): 19, (True, False): 19, (False, True): 5, (False, False): 7}
+    ops = mh["data"]["operators"]
+    assert sorted(ops) == ["better", "okay", "worse"] and sum(v["demos"] for v in ops.values()) == mh["data"]["demos"] == 300
+    assert ops["better"]["mean_steps"] < ops["okay"]["mean_steps"] < ops["worse"]["mean_steps"]

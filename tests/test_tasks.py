@@ -115,6 +115,8 @@ def test_square_mh_style_mixes_three_operators_and_the_worse_one_recovers():
         e.reset({"SquareNut_pos": np.array([0.0, 0.0, 0.83]), "SquareNut_quat": np.array([0, 0, 0, 1.0]),
                  "robot0_eef_quat": np.array([1.0, 0, 0, 0]), "robot0_eef_pos": np.zeros(3)}, expert_rng(seed))
         operators.setdefault(e.operator, seed)
+        assert SquareExpert.operator_of(seed) == e.operator   # a file's mix reads back from its seeds
+        assert SquareExpert.operator_of(seed, style="ph") == "better"
     assert sorted(operators) == ["better", "okay", "worse"]
     with pytest.raises(ValueError, match="style must be one of ph, mh"):
         SquareExpert(style="expert")

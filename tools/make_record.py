@@ -41,10 +41,19 @@ def data_summary(demo_hdf5: Path) -> dict:
     with h5py.File(demo_hdf5) as f:
         demos = [f["data"][k] for k in f["data"]]
         seeds = sorted(int(d.attrs["seed"]) for d in demos)
-        return {"demos": len(demos), "demo_seeds": f"{seeds[0]}-{seeds[-1]} ({len(seeds)} successful attempts)",
-                "steps": int(sum(d["actions"].shape[0] for d in demos)),
-                "action_noise": float(f["data"].attrs.get("dp_lab_action_noise", 0.0)),
-                "env": str(f["data"].attrs["env"]), "robot": json.loads(f["data"].attrs["env_info"])["robots"]}
+        out = {"demos": len(demos), "demo_seeds": f"{seeds[0]}-{seeds[-1]} ({len(seeds)} successful attempts)",
+               "steps": int(sum(d["actions"].shape[0] for d in demos)),
+               "action_noise": float(f["data"].attrs.get("dp_lab_action_noise", 0.0)),
+               "env": str(f["data"].attrs["env"]), "robot": json.loads(f["data"].attrs["env_info"])["robots"]}
+        style = str(f["data"].attrs.get("dp_lab_expert_style", "default"))
+        if style == "mh":   # the mix of operators, read back from each demo's seed
+            from dp_lab.sim.square import SquareExpert
+            by: dict[str, list[int]] = {}
+            for d in demos:
+                by.setdefault(SquareExpert.operator_of(int(d.attrs["seed"])), []).append(d["actions"].shape[0])
+            out["style"] = style
+            out["operators"] = {o: {"demos": len(n), "mean_steps": round(sum(n) / len(n), 1)} for o, n in sorted(by.items())}
+        return out
 
 
 def main() -> None:

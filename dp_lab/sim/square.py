@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .experts import CLOSE, OPEN, PHASES, _PickExpert, quat_to_mat, wrap, yaw_of
+from .experts import CLOSE, OPEN, PHASES, _PickExpert, expert_rng, quat_to_mat, wrap, yaw_of
 
 __all__ = ["SquareExpert", "square_phase", "SQUARE_PHASES"]
 
@@ -89,8 +89,18 @@ class SquareExpert(_PickExpert):
         options = [nut_yaw, nut_yaw + np.pi]       # fingers across the handle: hand x along it, either way
         return float(min(options, key=lambda a: abs(wrap(a - hand_yaw))))
 
+    @classmethod
+    def _draw_operator(cls, style: str, rng: np.random.Generator) -> str:
+        return "better" if style == "ph" else str(rng.choice(cls.OPERATORS))
+
+    @classmethod
+    def operator_of(cls, seed: int, style: str = "mh") -> str:
+        """The operator episode ``seed`` is demonstrated by: the first draw :meth:`reset` makes from the
+        episode's generator, so a recorded file's mix can be read back from its demos' seeds."""
+        return cls._draw_operator(style, expert_rng(seed))
+
     def reset(self, obs: dict, rng: np.random.Generator) -> None:
-        self.operator = "better" if self.style == "ph" else str(rng.choice(self.OPERATORS))
+        self.operator = self._draw_operator(self.style, rng)   # first: operator_of repeats this draw
         worse = self.operator == "worse"
         # m along the handle: its middle is 5.4 cm out, the ring's edge 4.4, its end 7.9
         self.grip_along = HANDLE + (rng.uniform(-0.005, 0.015) if worse else rng.uniform(0.0, 0.012))
