@@ -384,9 +384,9 @@ PRESETS: dict[str, Config] = {
                           data=DataConfig(task="Stack"), name="stack_image"),
     # PickPlaceCan (the paper's "Can") from low-dim obs (the can's pose and the gripper): the
     # stack_lowdim network; a demo is 1.7x a Stack demo's length and has as many stages. 4,000 steps
-    # gave 60% on the evaluation seeds, 6,000 (22 minutes on 2 quiet cores) 86%.
+    # gave 60% on the evaluation seeds, 6,000 86%, 9,000 (15 minutes on 2 quiet cores) 98% at T_a = 4.
     "can_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
-                         train=TrainConfig(num_steps=6000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
+                         train=TrainConfig(num_steps=9000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
     # NutAssemblySquare (the paper's "Square") from low-dim obs (the nut's pose and the gripper): the
     # same network; 10,000 steps (34 minutes measured on 2 cores, 5 of them shared with an evaluation),
     # inside a 60-minute budget.
