@@ -91,6 +91,11 @@ def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
             continue
         for f, v in fields_.items():
             was = (old.get(part) if isinstance(old.get(part), dict) else {}).get(f, defaults[part][f])
+            if (part, f) == ("train", "precision"):   # what the run used counts ("auto" keeps it on resume)
+                used = ckpt.get("meta", {}).get("precision") or ("fp32" if was == "auto" else was)
+                if v in ("auto", used):   # a run from before train.precision was fp32
+                    continue
+                was = used
             if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
                 diff.append(f"{part}.{f} was {was!r}, now {v!r}")
     if diff:

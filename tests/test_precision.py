@@ -86,3 +86,18 @@ def test_a_bf16_run_writes_an_fp32_checkpoint_that_loads(buffer_path, tmp_path):
     obs = {k: torch.as_tensor(buf[k][:2]).float()[None] for k in policy.obs_keys}
     act = policy.predict_action(obs, generator=torch.Generator().manual_seed(0))["action"]
     assert act.dtype == torch.float32 and torch.isfinite(act).all()
+
+
+def test_an_auto_run_resumes_under_the_precision_it_used_and_no_other(buffer_path, tmp_path):
+    """design_study.rerun pins a cell's "auto" to what it trained in; resuming that run must accept it."""
+    cfg = tiny()
+    assert cfg.train.precision == "auto"
+    out = train(cfg, buffer_path, tmp_path / "run", progress=False, log=lambda *_: None)
+    used, other = out["precision"], {"fp32": "bf16", "bf16": "fp32"}[out["precision"]]
+    longer = f"train.num_steps={cfg.train.num_steps + 2}"
+    again = train(with_overrides(cfg, [f"train.precision={used}", longer]), buffer_path, tmp_path / "run",
+                  resume="must", progress=False, log=lambda *_: None)
+    assert again["precision"] == used and again["steps"] == cfg.train.num_steps + 2
+    with pytest.raises(ValueError, match=f"train.precision was '{used}', now '{other}'"):
+        train(with_overrides(cfg, [f"train.precision={other}", longer]), buffer_path, tmp_path / "run",
+              resume="must", progress=False, log=lambda *_: None)
