@@ -193,7 +193,7 @@ def plot_chunks(rollout: dict, n_obs_steps: int, dims=(0, 1, 2, 6), names=("dx",
 
 
 def plot_failure_phases(results: dict[str, dict], ax=None):
-    """Bars of how far failed Stack episodes got, one group per result.
+    """Bars of how far failed episodes got (Stack, Can, Square: the same four phases), one group per result.
 
     ``results`` {label: evaluate() result or a checkpoint record's "eval"}, each with
     ``failure_phases`` {phase: count} and ``episodes``. Returns the axes.
