@@ -120,4 +120,6 @@ register(   # 07_benchmark
     Exercise("07.1", "steps of the first mh 'worse' Square episode over the ph expert's on the same seed", 1.3, 2.5, "x"),
     Exercise("07.2", "successes of the shipped Can policy at T_a = 8 on the 10 study episodes from seed 2,000,000", 7, 10),
     Exercise("07.3", "share of the shipped Square record's failed episodes that stopped at release", 30, 70, "%"),
+    Exercise("07.4", "successes of the shipped mh Square policy that needed over 400 steps, 20 study episodes, "
+                     "max_steps=600", 1, 4),
 )
