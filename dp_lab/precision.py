@@ -70,8 +70,8 @@ def grad_scaler(precision: str, device: torch.device | str) -> "torch.amp.GradSc
 def faster_of(step: Callable[[], None], repeats: int = 4) -> tuple[str, float]:
     """("bf16" or "fp32", speed-up of bf16): times ``step()`` (a forward and backward pass) in both,
     interleaved, the fastest of ``repeats`` after one warm-up each (another job sharing the cores only
-    ever adds time, so the fastest is the least disturbed; a median flipped the choice under load). ``step`` must leave no trace (the
-    caller zeroes the gradients and restores any RNG it draws from)."""
+    ever adds time, so the fastest is the least disturbed; a median flipped the choice under load).
+    ``step`` must leave no trace (the caller zeroes the gradients and restores any RNG it draws from)."""
     times: dict[str, list[float]] = {"fp32": [], "bf16": []}
     for i in range(repeats + 1):
         for name in times:

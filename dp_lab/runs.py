@@ -91,9 +91,10 @@ def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
             continue
         for f, v in fields_.items():
             was = (old.get(part) if isinstance(old.get(part), dict) else {}).get(f, defaults[part][f])
-            if (part, f) == ("train", "precision"):   # what the run used counts ("auto" keeps it on resume)
+            if (part, f) == ("train", "precision"):   # what the run used counts ("auto" keeps it on resume);
+                # a run from before train.precision has no meta["precision"] and trained in fp32
                 used = ckpt.get("meta", {}).get("precision") or ("fp32" if was == "auto" else was)
-                if v in ("auto", used):   # a run from before train.precision was fp32
+                if v in ("auto", used):
                     continue
                 was = used
             if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
