@@ -149,8 +149,9 @@ def rerun(result: dict, runs: Sequence[str], datasets: dict, work: str | Path, e
           overrides: Sequence[str] = (), workers: int = 2, max_steps: int | None = None) -> list[dict]:
     """Train and evaluate ``runs`` (names of ``result``'s rows) again, exactly as the study did: each
     row's recorded config (plus ``overrides``) in the precision it trained in, on ``datasets``
-    {task: zarr}, ``workers`` at a time on one thread each, evaluated on the study's first ``episodes`` evaluation seeds. Returns their rows
-    (:func:`dp_lab.data_study.run_cell`), in the order of ``runs``; notebook 06 retrains two Lift cells."""
+    {task: zarr}, ``workers`` at a time on one thread each, evaluated on the study's first ``episodes``
+    evaluation seeds. Returns their rows (:func:`dp_lab.data_study.run_cell`), in the order of ``runs``;
+    notebook 06 retrains two Lift cells."""
     from .config import Config, with_overrides
     from .runtime import pool_map
 
