@@ -92,5 +92,6 @@ def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
     pairs = Counter((a["success"], b["success"]) for a, b in zip(ph["eval_per_episode"], mh["eval_per_episode"]))
     assert pairs == {(True, True): 19, (True, False): 19, (False, True): 5, (False, False): 7}
     ops = mh["data"]["operators"]
-    assert sorted(ops) == ["better", "okay", "worse"] and sum(v["demos"] for v in ops.values()) == mh["data"]["demos"] == 300
+    assert sorted(ops) == ["better", "okay", "worse"]
+    assert sum(v["demos"] for v in ops.values()) == mh["data"]["demos"] == 300
     assert ops["better"]["mean_steps"] < ops["okay"]["mean_steps"] < ops["worse"]["mean_steps"]

@@ -52,7 +52,8 @@ def data_summary(demo_hdf5: Path) -> dict:
             for d in demos:
                 by.setdefault(SquareExpert.operator_of(int(d.attrs["seed"])), []).append(d["actions"].shape[0])
             out["style"] = style
-            out["operators"] = {o: {"demos": len(n), "mean_steps": round(sum(n) / len(n), 1)} for o, n in sorted(by.items())}
+            out["operators"] = {o: {"demos": len(n), "mean_steps": round(sum(n) / len(n), 1)}
+                                for o, n in sorted(by.items())}
         return out
 
 
