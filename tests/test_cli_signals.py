@@ -102,12 +102,15 @@ def test_sigkill_while_replacing_a_file_and_ctrl_c_say_what_was_kept(tmp_path):
             time.sleep(delay)
         p.send_signal(signal.SIGINT)
         rc, err = finish(p)
-        if rc == 2:
+        if rc == 2 and (d / "c.zarr").exists():   # the signal came after the output was in place
+            assert one_line(err, "interrupted:") == f"interrupted: kept {d / 'c.zarr'}"
+            assert ReplayBuffer.open(d / "c.zarr").n_episodes == 5
+        elif rc == 2:
             assert one_line(err, "interrupted:") == "interrupted: nothing written"
-            assert not (d / "c.zarr").exists()
         else:   # it had finished before the signal arrived
             assert rc == 0 and ReplayBuffer.open(d / "c.zarr").n_episodes == 5
         assert temporaries(d) == []
+        shutil.rmtree(d / "c.zarr", ignore_errors=True)   # the next round starts from nothing again
 
 
 def test_ctrl_c_and_sigkill_in_training_keep_the_checkpoint_and_never_duplicate_metrics(tmp_path, image):
