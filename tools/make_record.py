@@ -17,6 +17,8 @@ from pathlib import Path
 import h5py
 import torch
 
+from dp_lab.sim.tasks import get_task
+
 HARDWARE = "{cpu}, 24 GB, no GPU; torch {torch}, mujoco {mujoco}, robosuite {robosuite}"
 INTEL = "2-core Intel Xeon CPU (AVX-512)"   # the machine the first records were made on
 
@@ -46,11 +48,11 @@ def data_summary(demo_hdf5: Path) -> dict:
                "action_noise": float(f["data"].attrs.get("dp_lab_action_noise", 0.0)),
                "env": str(f["data"].attrs["env"]), "robot": json.loads(f["data"].attrs["env_info"])["robots"]}
         style = str(f["data"].attrs.get("dp_lab_expert_style", "default"))
-        if style == "mh":   # the mix of operators, read back from each demo's seed
-            from dp_lab.sim.square import SquareExpert
+        expert = type(get_task(out["env"]).make_expert())
+        if style != "default" and hasattr(expert, "operator_of"):   # the operators' mix, read back from the seeds
             by: dict[str, list[int]] = {}
             for d in demos:
-                by.setdefault(SquareExpert.operator_of(int(d.attrs["seed"])), []).append(d["actions"].shape[0])
+                by.setdefault(expert.operator_of(int(d.attrs["seed"]), style), []).append(d["actions"].shape[0])
             out["style"] = style
             out["operators"] = {o: {"demos": len(n), "mean_steps": round(sum(n) / len(n), 1)}
                                 for o, n in sorted(by.items())}
