@@ -387,12 +387,27 @@ PRESETS: dict[str, Config] = {
     # gave 60% on the evaluation seeds, 6,000 86%, 9,000 (15 minutes on 2 quiet cores) 98% at T_a = 4.
     "can_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                          train=TrainConfig(num_steps=9000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
+    # PickPlaceCan from the two cameras plus proprioception: the stack_image network and horizon, with
+    # the steps that fit a 30-minute budget on 2 cores in bf16 when the machine is at its slowest
+    # (0.18-0.33 s a step measured on the same data on the same day).
+    "can_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                        horizon=HorizonConfig(n_action_steps=4),
+                        obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
+                        train=TrainConfig(batch_size=64, num_steps=5000, warmup_steps=100),
+                        data=DataConfig(task="PickPlaceCan"), name="can_image"),
     # NutAssemblySquare (the paper's "Square") from low-dim obs (the nut's pose and the gripper): the
     # same network; 10,000 steps (34 minutes measured on 2 cores, 5 of them shared with an evaluation),
     # inside a 60-minute budget.
     "square_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                             train=TrainConfig(num_steps=10000), data=DataConfig(task="NutAssemblySquare"),
                             name="square_lowdim"),
+    # NutAssemblySquare from the two cameras plus proprioception: the can_image recipe, and 7,000 steps,
+    # about 40 minutes at the slowest rate measured on Can (0.33 s a step), inside the 60-minute budget.
+    "square_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                           horizon=HorizonConfig(n_action_steps=4),
+                           obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
+                           train=TrainConfig(batch_size=64, num_steps=7000, warmup_steps=100),
+                           data=DataConfig(task="NutAssemblySquare"), name="square_image"),
     # Lift from low-dim obs with the transformer (DP-T) in place of the U-Net: a network of about the
     # lift_lowdim U-Net's size (4 layers of width 128: 1.2M parameters against 1.4M), with the paper's
     # DP-T optimiser (betas 0.9/0.95, weight decay 1e-3 on its Linear and attention weights only, the

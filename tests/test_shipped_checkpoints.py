@@ -17,7 +17,7 @@ from dp_lab.evaluate import evaluate_checkpoint
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
 NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim", "lift_lowdim_5demos",
          "stack_lowdim_transformer", "stack_lowdim_absolute", "lift_lowdim_design_delta", "lift_lowdim_design_absolute",
-         "can_lowdim", "square_lowdim", "square_lowdim_mh"]
+         "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -41,7 +41,7 @@ def test_record_and_file_agree(name):
                                     ("mycobot_lowdim", 3), ("lift_lowdim_5demos", 2), ("stack_lowdim_transformer", 1),
                                     ("stack_lowdim_absolute", 2), ("lift_lowdim_design_delta", 2),
                                     ("lift_lowdim_design_absolute", 1), ("can_lowdim", 2), ("square_lowdim", 1),
-                                    ("square_lowdim_mh", 1)])
+                                    ("square_lowdim_mh", 1), ("can_image", 1)])
 def test_first_recorded_episodes_replay(name, n):
     """On the kind of CPU the records were made on, the first episodes replay step for step. On another
     (oneDNN picks other kernels, so the last bits of a float differ, and a closed loop amplifies them;
