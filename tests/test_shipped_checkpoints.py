@@ -17,7 +17,7 @@ from dp_lab.evaluate import evaluate_checkpoint
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
 NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim", "lift_lowdim_5demos",
          "stack_lowdim_transformer", "stack_lowdim_absolute", "lift_lowdim_design_delta", "lift_lowdim_design_absolute",
-         "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image"]
+         "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image", "square_image"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -41,7 +41,7 @@ def test_record_and_file_agree(name):
                                     ("mycobot_lowdim", 3), ("lift_lowdim_5demos", 2), ("stack_lowdim_transformer", 1),
                                     ("stack_lowdim_absolute", 2), ("lift_lowdim_design_delta", 2),
                                     ("lift_lowdim_design_absolute", 1), ("can_lowdim", 2), ("square_lowdim", 1),
-                                    ("square_lowdim_mh", 1), ("can_image", 1)])
+                                    ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1)])
 def test_first_recorded_episodes_replay(name, n):
     """On the kind of CPU the records were made on, the first episodes replay step for step. On another
     (oneDNN picks other kernels, so the last bits of a float differ, and a closed loop amplifies them;
@@ -95,3 +95,20 @@ def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
     assert sorted(ops) == ["better", "okay", "worse"]
     assert sum(v["demos"] for v in ops.values()) == mh["data"]["demos"] == 300
     assert ops["better"]["mean_steps"] < ops["okay"]["mean_steps"] < ops["worse"]["mean_steps"]
+
+
+def test_the_image_records_back_what_notebook_07_says_of_the_cameras():
+    """Notebook 07, section 2, and the README: the image policies, against the low-dim ones on the same
+    episodes, inside the same budgets, with far fewer samples, and below the issue's targets."""
+    can, sq, can_low, sq_low = (json.loads((CKPTS / f"{n}.json").read_text())
+                                for n in ("can_image", "square_image", "can_lowdim", "square_lowdim"))
+    for image, low, budget_min, target in ((can, can_low, 30, 0.90), (sq, sq_low, 60, 0.75)):
+        assert image["eval"]["seed_start"] == low["eval"]["seed_start"]       # the same 50 episodes
+        assert image["eval"]["success_rate"] < low["eval"]["success_rate"]  # "both tasks lose ground"
+        assert image["eval"]["success_rate"] < target                       # "below the course's targets"
+        assert image["train"]["wall_seconds"] <= budget_min * 60              # "the same budgets"
+        assert image["data"]["demos"] == low["data"]["demos"] == 200           # "the same demos"
+    cfg = torch.load(CKPTS / "can_image.pt", weights_only=True)["config"]
+    low_cfg = torch.load(CKPTS / "can_lowdim.pt", weights_only=True)["config"]
+    assert (cfg["train"]["batch_size"], low_cfg["train"]["batch_size"]) == (64, 256)
+    assert can["train"]["steps"] * 64 < can_low["train"]["steps"] * 256 / 5   # "far fewer samples"
