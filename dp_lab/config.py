@@ -389,7 +389,8 @@ PRESETS: dict[str, Config] = {
                          train=TrainConfig(num_steps=9000), data=DataConfig(task="PickPlaceCan"), name="can_lowdim"),
     # PickPlaceCan from the two cameras plus proprioception: the stack_image network and horizon, with
     # the steps that fit a 30-minute budget on 2 cores in bf16 when the machine is at its slowest
-    # (0.18-0.33 s a step measured on the same data on the same day).
+    # (0.18-0.33 s a step measured on the same data on the same day). It took 26.4 minutes and reached
+    # 78% on the evaluation seeds at T_a = 4 (the low-dim policy: 98%); the 0.90 target needs more steps.
     "can_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                         horizon=HorizonConfig(n_action_steps=4),
                         obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
@@ -403,6 +404,7 @@ PRESETS: dict[str, Config] = {
                             name="square_lowdim"),
     # NutAssemblySquare from the two cameras plus proprioception: the can_image recipe, and 7,000 steps,
     # about 40 minutes at the slowest rate measured on Can (0.33 s a step), inside the 60-minute budget.
+    # The machine ran faster: 27.7 minutes, and 16% on the evaluation seeds (the low-dim policy: 76%).
     "square_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                            horizon=HorizonConfig(n_action_steps=4),
                            obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
