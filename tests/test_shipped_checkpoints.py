@@ -17,7 +17,7 @@ from dp_lab.evaluate import evaluate_checkpoint
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
 NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim", "lift_lowdim_5demos",
          "stack_lowdim_transformer", "stack_lowdim_absolute", "lift_lowdim_design_delta", "lift_lowdim_design_absolute",
-         "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image", "square_image"]
+         "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image", "square_image", "square_image_mh"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -41,7 +41,8 @@ def test_record_and_file_agree(name):
                                     ("mycobot_lowdim", 3), ("lift_lowdim_5demos", 2), ("stack_lowdim_transformer", 1),
                                     ("stack_lowdim_absolute", 2), ("lift_lowdim_design_delta", 2),
                                     ("lift_lowdim_design_absolute", 1), ("can_lowdim", 2), ("square_lowdim", 1),
-                                    ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1)])
+                                    ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1),
+                                    ("square_image_mh", 1)])
 def test_first_recorded_episodes_replay(name, n):
     """On the kind of CPU the records were made on, the first episodes replay step for step. On another
     (oneDNN picks other kernels, so the last bits of a float differ, and a closed loop amplifies them;
@@ -112,3 +113,30 @@ def test_the_image_records_back_what_notebook_07_says_of_the_cameras():
     low_cfg = torch.load(CKPTS / "can_lowdim.pt", weights_only=True)["config"]
     assert (cfg["train"]["batch_size"], low_cfg["train"]["batch_size"]) == (64, 256)
     assert can["train"]["steps"] * 64 < can_low["train"]["steps"] * 256 / 5   # "far fewer samples"
+
+
+def test_the_mh_image_record_backs_what_notebook_07_says_of_mixed_quality_demos_from_the_cameras():
+    """Notebook 07, section 5, and the README: the Square image policies from ph-like and from mh-like
+    demos, one recipe and one step count, so only the demos differ; both far below the states' policies."""
+    from collections import Counter
+
+    ph, mh, mh_low = (json.loads((CKPTS / f"{n}.json").read_text())
+                      for n in ("square_image", "square_image_mh", "square_lowdim_mh"))
+    cfg_ph, cfg_mh = (torch.load(CKPTS / f"{n}.pt", weights_only=True)["config"] for n in ("square_image", "square_image_mh"))
+    for part in set(cfg_ph) - {"data"}:                                          # "the same recipe"
+        assert cfg_ph[part] == cfg_mh[part], part
+    assert {**cfg_ph["data"], "image_cache_mib": 0} == {**cfg_mh["data"], "image_cache_mib": 0}   # RAM, not maths
+    assert ph["train"]["steps"] == mh["train"]["steps"] == 7000                  # "the same 7,000 steps"
+    assert mh["train"]["wall_seconds"] <= 60 * 60                               # inside Square's budget
+    assert mh["data"] == {**mh_low["data"], "commands": mh["data"]["commands"]}  # the mh-like demos of section 5
+    assert ph["eval"]["seed_start"] == mh["eval"]["seed_start"]                 # the same 50 episodes
+    assert (ph["eval"]["successes"], mh["eval"]["successes"]) == (8, 9)
+    assert ph["eval"]["ci95"][0] < mh["eval"]["ci95"][0] < ph["eval"]["ci95"][1]  # "the intervals overlap"
+    assert mh["eval"]["ci95"][1] < mh_low["eval"]["ci95"][0]                    # below the states' mh policy
+    assert (mh["eval"]["failure_phases"]["grasp"], ph["eval"]["failure_phases"]["grasp"]) == (22, 19)
+    assert mh["eval"]["failure_phases"]["transport"] == ph["eval"]["failure_phases"]["transport"] == 13
+    epochs = [round(r["train"]["final_metrics"]["epoch"]) for r in (mh, ph)]
+    assert epochs == [6, 12]                                                     # "6 epochs of the mh data and 12 of the ph"
+    assert (round(mh["eval"]["mean_steps_success"]), round(ph["eval"]["mean_steps_success"])) == (281, 246)
+    pairs = Counter((a["success"], b["success"]) for a, b in zip(ph["eval_per_episode"], mh["eval_per_episode"]))
+    assert pairs == {(True, True): 3, (True, False): 5, (False, True): 6, (False, False): 36}
