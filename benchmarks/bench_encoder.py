@@ -21,8 +21,10 @@ import time
 import torch
 
 from dp_lab.config import get_preset
-from dp_lab.nets.vision import ImageEncoder
+from dp_lab.nets.vision import ImageEncoder, crop
 from dp_lab.precision import autocast, cpu_has_bf16
+
+FORMATS = {"contiguous": torch.contiguous_format, "channels-last": torch.channels_last}
 
 
 def main() -> None:
@@ -38,25 +40,22 @@ def main() -> None:
     encoders = [ImageEncoder(cfg.crop_size, cfg.image_channels, cfg.num_keypoints, cfg.image_feature_dim)
                 for _ in cfg.image_keys]
     frames = [torch.randint(0, 256, (n_images, 84, 84, 3), dtype=torch.uint8) for _ in cfg.image_keys]
-    top = (84 - cfg.crop_size) // 2
 
     def step(layout, precision):
-        fmt = torch.channels_last if layout == "channels-last" else torch.contiguous_format
         with autocast(precision, "cpu"):
             total = 0.0
             for enc, im in zip(encoders, frames):
-                x = (im.permute(0, 3, 1, 2).float() / 127.5 - 1.0)[:, :, top:top + cfg.crop_size, top:top + cfg.crop_size]
-                x = x.contiguous(memory_format=fmt)
+                x = crop(im.permute(0, 3, 1, 2).float() / 127.5 - 1.0, cfg.crop_size, random=False)
+                x = x.contiguous(memory_format=FORMATS[layout])
                 total = total + enc.out(enc.keypoints(enc.stages(enc.stem(x)))).float().sum()
         total.backward()
 
-    configs = [(layout, prec) for layout in ("contiguous", "channels-last") for prec in ("fp32", "bf16")]
+    configs = [(layout, prec) for layout in FORMATS for prec in ("fp32", "bf16")]
     times: dict[tuple, list[float]] = {c: [] for c in configs}
     for r in range(rounds + 1):
         for layout, prec in configs:
-            fmt = torch.channels_last if layout == "channels-last" else torch.contiguous_format
             for enc in encoders:
-                enc.to(memory_format=fmt)
+                enc.to(memory_format=FORMATS[layout])
             t0 = time.perf_counter()
             step(layout, prec)
             if r:   # round 0 warms up every configuration
@@ -69,10 +68,9 @@ def main() -> None:
         print(f"  {c[0]:14s} {c[1]}  {t * 1e3:7.1f} ms   {base / t:4.2f}x contiguous fp32")
 
     from torch.profiler import ProfilerActivity, profile
-    for layout in ("contiguous", "channels-last"):
-        fmt = torch.channels_last if layout == "channels-last" else torch.contiguous_format
+    for layout in FORMATS:
         for enc in encoders:
-            enc.to(memory_format=fmt)
+            enc.to(memory_format=FORMATS[layout])
         step(layout, "bf16")
         with profile(activities=[ProfilerActivity.CPU]) as prof:
             step(layout, "bf16")
