@@ -12,6 +12,8 @@ from pathlib import Path
 
 import torch
 
+from .runtime import cpu_kind
+
 __all__ = ["evaluate_checkpoint", "save_video", "video_label"]
 
 
@@ -92,7 +94,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     out.update(checkpoint=str(checkpoint), config=cfg.name,
                sampler=getattr(policy, "_sampler", None) or cfg.scheduler.sampler,
                num_inference_steps=getattr(policy, "_inference_steps", None) or cfg.scheduler.num_inference_steps,
-               n_action_steps=policy.n_action_steps, workers=workers, machine=f"{platform.processor() or platform.machine()}, "
+               n_action_steps=policy.n_action_steps, workers=workers, machine=f"{cpu_kind()}, {platform.machine()}, "
                f"{os.cpu_count()} CPUs, torch {torch.__version__}")
     if json_out:
         safety.write_json(json_out, out)

@@ -13,6 +13,7 @@ import torch
 
 from dp_lab.checkpoint import load_policy
 from dp_lab.evaluate import evaluate_checkpoint
+from dp_lab.runtime import cpu_kind
 
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
 NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim", "lift_lowdim_5demos",
@@ -44,28 +45,30 @@ def test_record_and_file_agree(name):
                                     ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1),
                                     ("square_image_mh", 1)])
 def test_first_recorded_episodes_replay(name, n):
-    """On the kind of CPU the records were made on, the first episodes replay step for step. On another
-    (oneDNN picks other kernels, so the last bits of a float differ, and a closed loop amplifies them;
-    seen on AMD EPYCs: a Stack image episode of 146 steps took 170 on one, 108 on another) they end
-    the same way and take a similar time: within half the recorded length."""
+    """On the kind of CPU the records were made on (vendor and vector ISA, ``runtime.cpu_kind``), the
+    first episodes replay step for step. On another (oneDNN picks other kernels, so the last bits of a
+    float differ, and a closed loop amplifies them; seen on AMD EPYCs: a Stack image episode of 146
+    steps took 170 on one, 108 on another, and a Can image episode of 174 took 158 on an AVX2 one)
+    they end the same way and take a similar time: within half the recorded length."""
     rec = json.loads((CKPTS / f"{name}.json").read_text())
     res = evaluate_checkpoint(CKPTS / f"{name}.pt", episodes=n, progress=False)
     got = [{k: e[k] for k in ("seed", "success", "steps")} for e in res["per_episode"]]
     want = [{k: e[k] for k in ("seed", "success", "steps")} for e in rec["eval_per_episode"][:n]]
-    if _cpu_vendor() in rec["train"]["hardware"]:
+    if rec["eval_machine"].startswith(cpu_kind() + ","):
         assert got == want
     else:
         assert [(g["seed"], g["success"]) for g in got] == [(w["seed"], w["success"]) for w in want]
         assert all(abs(g["steps"] - w["steps"]) <= 0.5 * w["steps"] for g, w in zip(got, want)), (got, want)
 
 
-def _cpu_vendor() -> str:
-    """"Intel" or "AMD" (or "" where /proc/cpuinfo does not say)."""
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return ""
-    return "Intel" if "GenuineIntel" in text else "AMD" if "AuthenticAMD" in text else ""
+def test_every_record_names_the_kind_of_cpu_it_was_evaluated_on():
+    """What the replay test compares: "<vendor> <ISA>, ..." as ``evaluate_checkpoint`` writes it."""
+    import re
+
+    pattern = re.compile(r"(Intel|AMD|other) [A-Z0-9_]+, ")
+    assert pattern.match(cpu_kind() + ", ")
+    for name in NAMES:
+        assert pattern.match(json.loads((CKPTS / f"{name}.json").read_text())["eval_machine"]), name
 
 
 def test_the_5_demo_policy_is_the_data_studys_5_demo_cell():

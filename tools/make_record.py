@@ -24,8 +24,8 @@ INTEL = "2-core Intel Xeon CPU (AVX-512)"   # the machine the first records were
 
 
 def cpu_name() -> str:
-    """"2-core Intel Xeon CPU (AVX-512)" or "2-core AMD EPYC CPU": what tests/test_shipped_checkpoints
-    reads to tell whether it runs on the kind of CPU a record was made on."""
+    """"2-core Intel Xeon CPU (AVX-512)" or "2-core AMD EPYC CPU", for people. The replay test tells
+    the kind of CPU from ``eval_machine`` (``runtime.cpu_kind``, as ``evaluate_checkpoint`` writes it)."""
     import os
     text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
     n = os.cpu_count()
@@ -92,7 +92,7 @@ def main() -> None:
         "eval_command": f"python -m dp_lab eval --checkpoint {shipped} --episodes {ev['episodes']} "
                         f"--json {a.name}_eval.json",
         "eval": {k: ev[k] for k in EVAL_KEYS if k in ev},
-        "eval_machine": ev.get("machine", platform.processor()),
+        "eval_machine": ev["machine"],
         "eval_per_episode": ev["per_episode"],
     }
     if exported["config"]["horizon"] != ckpt["config"]["horizon"]:
