@@ -13,7 +13,9 @@ cameras (agentview, robot0_eye_in_hand) and leave next_obs out:
                     stubs for what it imports but never uses here (``mujoco_py``, ``torchvision``,
                     ``egl_probe``), on its own PYTHONPATH, so nothing else sees them;
 * defaults, 1 process   dp_lab with robosuite's render settings (shadows, reflections, multisampling);
-* fast, 1 process       shadows, reflections and multisampling off (dp_lab's default);
+* fast, no culling, 1 process   shadows, reflections and multisampling off, every geom drawn
+                        (``DP_LAB_CULLING=0``);
+* fast, 1 process       the same, with frustum culling (dp_lab's default; ``dp_lab.sim.culling``);
 * fast, default workers what ``states-to-obs`` picks by itself (its worker heuristic).
 
 The ratios are computed from this one run. Timings on a shared 2-core machine are noisy: run it
@@ -58,11 +60,11 @@ def transitions(path: Path) -> int:
         return sum(f["data"][k]["actions"].shape[0] for k in f["data"])
 
 
-def ours(demo: Path, name: str, extra: list[str]) -> tuple[float, Path]:
+def ours(demo: Path, name: str, extra: list[str], env: dict | None = None) -> tuple[float, Path]:
     out = demo.parent / name
     cmd = [sys.executable, "-m", "dp_lab", "states-to-obs", "--dataset", str(demo), "--output-name", name,
            "--camera-names", *CAMERAS, "--camera-height", "84", "--camera-width", "84", "--exclude-next-obs", *extra]
-    return timed(cmd), out
+    return timed(cmd, env), out
 
 
 def robomimic(demo: Path, stubs: Path) -> tuple[float, Path]:
@@ -98,16 +100,21 @@ def main() -> None:
                 (stubs / rel).write_text(text)
             results["robomimic 0.3.0"], out = robomimic(demo, stubs)
             assert transitions(out) == n
-        for name, extra in [("defaults, 1 process", ["--default-render", "--workers", "1"]),
-                            ("fast, 1 process", ["--workers", "1"]),
-                            ("fast, default workers", [])]:
-            results[name], out = ours(demo, name.replace(", ", "_").replace(" ", "_") + ".hdf5", extra)
+        for name, extra, env in [("defaults, 1 process", ["--default-render", "--workers", "1"], None),
+                                 ("fast, no culling, 1 process", ["--workers", "1"], {"DP_LAB_CULLING": "0"}),
+                                 ("fast, 1 process", ["--workers", "1"], None),
+                                 ("fast, default workers", [], None)]:
+            results[name], out = ours(demo, name.replace(", ", "_").replace(" ", "_") + ".hdf5", extra, env)
             assert transitions(out) == n
+        with h5py.File(demo.parent / "fast_no_culling_1_process.hdf5") as a, h5py.File(demo.parent / "fast_1_process.hdf5") as b:
+            for k in a["data"]:   # culling changes no pixel
+                for cam in CAMERAS:
+                    assert (a["data"][k]["obs"][f"{cam}_image"][:] == b["data"][k]["obs"][f"{cam}_image"][:]).all(), (k, cam)
         print(f"\n{n_demos} Lift demos, {n} transitions, two 84 px cameras, start-up included, "
               f"{os.cpu_count()} CPUs")
         base_name = "robomimic 0.3.0" if have_robomimic else "defaults, 1 process"
         for name, dt in results.items():
-            print(f"  {name:22s} {dt:6.1f} s = {n / dt:6.1f} transitions/s   {results[base_name] / dt:5.1f}x {base_name}")
+            print(f"  {name:28s} {dt:6.1f} s = {n / dt:6.1f} transitions/s   {results[base_name] / dt:5.1f}x {base_name}")
         if not have_robomimic:
             print("  (robomimic is not installed: `pip install --no-deps robomimic==0.3.0` adds it to this comparison)")
 

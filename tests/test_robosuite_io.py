@@ -95,6 +95,32 @@ def test_states_to_obs_writes_upright_images_and_robomimic_keys(pipeline):
         assert g["rewards"][-1] == 1.0 and g["dones"][-1] == 1
 
 
+def test_states_to_obs_frames_are_the_ones_a_rollout_renders(pipeline, tmp_path):
+    """What a policy trains on is what it sees at evaluation: the frames states-to-obs wrote (in a
+    worker that makes its env plainly and takes the fast settings at the demo's reload) equal, byte for
+    byte, those of a fast-render env set to the same states, and two processes write the same file."""
+    from dp_lab.sim.envs import format_obs, make_env, reset_from_xml
+
+    two = rio.states_to_obs(pipeline["demo"], tmp_path / "two.hdf5", camera_names=CAMS, workers=2, progress=False)
+    env = make_env("Lift", camera_names=CAMS, camera_size=84)
+    try:
+        with h5py.File(pipeline["image"]) as one, h5py.File(two) as other, h5py.File(pipeline["demo"]) as demo:
+            for k in ("demo_1", "demo_2"):
+                g = demo["data"][k]
+                reset_from_xml(env, g.attrs["model_file"])
+                for t in (0, len(g["states"]) // 2, len(g["states"]) - 1):
+                    env.sim.set_state_from_flattened(g["states"][t])
+                    env.sim.forward()
+                    obs = format_obs(env._get_observations(force_update=True))
+                    for cam in CAMS:
+                        np.testing.assert_array_equal(one[f"data/{k}/obs/{cam}_image"][t], obs[f"{cam}_image"])
+                for cam in CAMS:
+                    np.testing.assert_array_equal(one[f"data/{k}/obs/{cam}_image"][()],
+                                                  other[f"data/{k}/obs/{cam}_image"][()])
+    finally:
+        env.close()
+
+
 @pytest.mark.parametrize("mode", [0, 1, 2])
 def test_done_modes(pipeline, mode, tmp_path):
     out = rio.states_to_obs(pipeline["demo"], tmp_path / f"d{mode}.hdf5", done_mode=mode, camera_names=(),

@@ -404,8 +404,13 @@ def _env_from_args(env_args: dict, camera_names: Sequence[str], height: int, wid
     for k in ("has_renderer", "has_offscreen_renderer", "use_camera_obs", "camera_names", "camera_heights",
               "camera_widths", "camera_depths", "hard_reset", "ignore_done", "reward_shaping", "render_camera"):
         kwargs.pop(k, None)
-    return make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=height,
-                    camera_heights=height, camera_widths=width, fast_render=fast_render, **kwargs)
+    # Every worker reloads its first demo's model before its first frame (_render_demo), and the reload
+    # makes a new render context, single-sampled through without_multisampling: making this env with
+    # the fast settings would remake its first context for nothing (0.6 s under llvmpipe).
+    env = make_env(task, robot=robot, camera_names=tuple(camera_names), camera_size=height,
+                   camera_heights=height, camera_widths=width, fast_render=False, **kwargs)
+    env._dp_lab_fast_render = bool(fast_render)   # what reset_from_xml reads: the settings, after the reload
+    return env
 
 
 def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width: int, fast_render: bool,
@@ -413,6 +418,7 @@ def _worker_init(env_args: dict, camera_names: Sequence[str], height: int, width
     if ignore_ctrl_c:   # a worker process: the parent handles Ctrl-C and shuts the pool down
         import signal
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _WORKER.pop("xml", None)   # a new env holds no demo's model yet (a stale entry would skip the reload)
     _WORKER["env"] = _env_from_args(env_args, camera_names, height, width, fast_render)
 
 

@@ -322,7 +322,8 @@ def camera_names_of(task: str, robot: str = "Panda") -> tuple[str, ...]:
 # ---------------------------------------------------------------------------------------------------
 
 def apply_render_settings(env) -> bool:
-    """Turn off offscreen shadows, reflections and multisampling; cheap and idempotent.
+    """Turn off offscreen shadows, reflections and multisampling, and cull what a camera cannot see;
+    cheap and idempotent.
 
     Measured on Lift's agentview at 84x84 (Mesa llvmpipe EGL, 2 CPU cores, one run): 41-51 ms a
     frame with robosuite's defaults, 18-19 ms with shadows and reflections off, 11-12 ms with
@@ -333,7 +334,7 @@ def apply_render_settings(env) -> bool:
     (``reset_from_xml_string``, hard reset), so call this after each reload (:func:`reset_seeded`
     and :func:`reset_from_xml` do).
 
-    Three switches, and where robosuite 1.5.2 keeps them:
+    Four switches, and where robosuite 1.5.2 keeps them:
 
     1. ``env.sim._render_context_offscreen.scn.flags[mjRND_SHADOW]`` = 0
     2. ``env.sim._render_context_offscreen.scn.flags[mjRND_REFLECTION]`` = 0
@@ -341,11 +342,19 @@ def apply_render_settings(env) -> bool:
        buffer (``mjr_makeContext``), so if the existing ``MjrContext`` was made multisampled we
        remake it (once; afterwards ``con.offSamples == 0`` and this is a no-op).
 
+    4. frustum culling (:mod:`dp_lab.sim.culling`): each fixed camera's frame is drawn without the
+       geoms wholly outside its view, which changes no pixel once shadows and reflections are off.
+       Measured on Lift's two 84 px cameras (llvmpipe, 2 cores, interleaved): 42.5 ms against 26.0 ms
+       for one observation, with 80k of the 168k mesh faces culled for agentview and 102k for the
+       wrist camera.
+
     Returns:
         True if the env has an offscreen render context (settings applied), False if it renders
         nothing (only ``offsamples`` is set, for a context made later).
     """
     import mujoco
+
+    from .culling import install
 
     sim = env.sim
     sim.model._model.vis.quality.offsamples = 0
@@ -358,6 +367,7 @@ def apply_render_settings(env) -> bool:
         ctx.gl_ctx.make_current()
         ctx.con.free()
         ctx._set_mujoco_context_and_buffers()  # robosuite's own rebuild, as in update_offscreen_size
+    install(ctx)
     return True
 
 
