@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from dp_lab.config import get_preset
-from dp_lab.nets.vision import ImageEncoder, crop
+from dp_lab.nets.vision import ImageEncoder, crop, expected_keypoints
 from dp_lab.precision import autocast, cpu_has_bf16
 
 FORMATS = {"contiguous": torch.contiguous_format, "channels-last": torch.channels_last}
@@ -70,16 +70,6 @@ def grouped(encoders: list[ImageEncoder]) -> nn.Module:
     return net
 
 
-def keypoints(maps: torch.Tensor) -> torch.Tensor:
-    """(B, K, h, w) -> (B, 2K): SpatialSoftmax after its projection, as ``vision.SpatialSoftmax``."""
-    b, k, h, w = maps.shape
-    attn = torch.softmax(maps.reshape(b, k, h * w), dim=-1)
-    grid_y, grid_x = torch.meshgrid(torch.linspace(-1, 1, h, dtype=maps.dtype),
-                                    torch.linspace(-1, 1, w, dtype=maps.dtype), indexing="ij")
-    return torch.stack([(attn * grid_x.reshape(1, 1, -1)).sum(-1), (attn * grid_y.reshape(1, 1, -1)).sum(-1)],
-                       dim=-1).reshape(b, 2 * k)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
@@ -101,7 +91,7 @@ def main() -> None:
         if layout == "grouped":   # both cameras in one call per layer, then each camera's own Linear
             maps = fused(torch.cat(inputs, dim=1)).float()
             k = maps.shape[1] // len(encoders)
-            return [enc.out(keypoints(maps[:, i * k:(i + 1) * k])) for i, enc in enumerate(encoders)]
+            return [enc.out(expected_keypoints(maps[:, i * k:(i + 1) * k])) for i, enc in enumerate(encoders)]
         return [enc.out(enc.keypoints(enc.stages(enc.stem(x.contiguous(memory_format=FORMATS[layout])))))
                 for enc, x in zip(encoders, inputs)]
 

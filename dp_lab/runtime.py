@@ -10,7 +10,7 @@ dead worker.
 import os
 import sys
 
-__all__ = ["FAST", "is_fast", "shipped", "output_dir", "pool_map", "REPO_URL", "find_chromium", "cpu_kind"]
+__all__ = ["FAST", "is_fast", "shipped", "output_dir", "pool_map", "REPO_URL", "find_chromium", "cpu_vendor", "cpu_kind"]
 
 # Where the course lives. Every Colab badge and install cell uses this address; to move the course,
 # run `python tools/set_repo.py https://github.com/<owner>/<name>`, which rewrites them all (a test
@@ -36,21 +36,24 @@ def find_chromium() -> str | None:
     return None
 
 
+def cpu_vendor() -> str:
+    """"Intel", "AMD" or "other", read from /proc/cpuinfo ("other" where it is absent)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            text = f.read(4096)
+    except OSError:
+        return "other"
+    return "Intel" if "GenuineIntel" in text else "AMD" if "AuthenticAMD" in text else "other"
+
+
 def cpu_kind() -> str:
     """"AMD AVX512", "Intel AVX2", ...: the CPU's vendor and the vector ISA torch's kernels dispatch
     to. Two machines of one kind run the same kernels, so a seeded rollout repeats bit for bit; across
     kinds the last bits of a float differ and a closed loop amplifies them (an image policy's Can
     episode of 174 steps took 158 on an AVX2 AMD EPYC). Records keep it in ``eval_machine``."""
-    from pathlib import Path
-
     import torch
 
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        text = ""
-    vendor = "Intel" if "GenuineIntel" in text else "AMD" if "AuthenticAMD" in text else "other"
-    return f"{vendor} {torch.backends.cpu.get_cpu_capability()}"
+    return f"{cpu_vendor()} {torch.backends.cpu.get_cpu_capability()}"
 
 
 import contextlib

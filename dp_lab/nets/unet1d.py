@@ -32,17 +32,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..runtime import cpu_vendor
+
 __all__ = ["ConditionalUnet1D", "SinusoidalPosEmb", "Conv1dBlock", "ConditionalResidualBlock1D"]
-
-
-def _intel_cpu() -> bool:
-    """True on an Intel CPU, where torch's fp32 GEMM (MKL) outruns oneDNN's conv backward at these
-    shapes; on AMD it does not (see Conv1d). Read from /proc/cpuinfo; False where that is absent."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            return "GenuineIntel" in f.read(4096)
-    except OSError:
-        return False
 
 
 class Conv1d(nn.Conv1d):
@@ -62,7 +54,7 @@ class Conv1d(nn.Conv1d):
     #: faster: on an Intel Xeon the paper-size training step ran 1.29x faster through it, on an AMD
     #: EPYC 0.66x (torch's fp32 GEMM there reached 181 GFLOP/s, oneDNN's convs 230). Batch-1 chunks
     #: (inference) take it on both: 1.27x at paper size on the EPYC.
-    gemm_for_training: bool = _intel_cpu()
+    gemm_for_training: bool = cpu_vendor() == "Intel"
     #: Layers with in_channels * out_channels at least this large take the GEMM path.
     gemm_min_size: int = 2 ** 17
     #: Under bf16 autocast on the CPU every layer takes it: oneDNN's bf16 1D-conv backward is slower

@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["ImageEncoder", "SpatialSoftmax", "crop"]
+__all__ = ["ImageEncoder", "SpatialSoftmax", "expected_keypoints", "crop"]
 
 
 def crop(images: torch.Tensor, size: int, random: bool, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -48,15 +48,20 @@ class SpatialSoftmax(nn.Module):
         self.num_keypoints = num_keypoints
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.proj(x)
-        b, k, h, w = x.shape
-        attn = F.softmax(x.reshape(b, k, h * w), dim=-1)
-        ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype)
-        xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype)
-        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
-        ex = (attn * grid_x.reshape(1, 1, -1)).sum(-1)
-        ey = (attn * grid_y.reshape(1, 1, -1)).sum(-1)
-        return torch.stack([ex, ey], dim=-1).reshape(b, 2 * k)
+        return expected_keypoints(self.proj(x))
+
+
+def expected_keypoints(x: torch.Tensor) -> torch.Tensor:
+    """(B, K, h, w) keypoint maps -> (B, 2K): each map's softmax over its pixels, and the expected
+    (x, y) in [-1, 1] under it."""
+    b, k, h, w = x.shape
+    attn = F.softmax(x.reshape(b, k, h * w), dim=-1)
+    ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype)
+    xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype)
+    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+    ex = (attn * grid_x.reshape(1, 1, -1)).sum(-1)
+    ey = (attn * grid_y.reshape(1, 1, -1)).sum(-1)
+    return torch.stack([ex, ey], dim=-1).reshape(b, 2 * k)
 
 
 class _ResBlock(nn.Module):
