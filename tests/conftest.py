@@ -1,9 +1,63 @@
-"""Fixtures shared by the tests: one Lift and one Stack env per test module, a low-dim buffer of the
-shipped sample demos with absolute actions, and the system's Chromium driven by playwright."""
+"""The tiers (``pytest`` is the quick one, ``pytest --full`` runs both: see tiers.py), and the fixtures
+shared by the tests: one Lift and one Stack env for the whole run, a low-dim buffer of the shipped sample
+demos with absolute actions, each notebook executed once a run, and the system's Chromium driven by
+playwright."""
 
 import os
+import sys
+from pathlib import Path
 
 import pytest
+
+from tiers import over_budget
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# -- the tiers --------------------------------------------------------------------------------------
+
+def pytest_addoption(parser):
+    parser.addoption("--full", action="store_true",
+                     help="run the full tier too (tests marked full: notebooks, the site, signals, every replay)")
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "full: in the full tier only (pytest --full); see tests/tiers.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--full"):
+        return
+    full = [i for i in items if i.get_closest_marker("full")]
+    if full:
+        config.hook.pytest_deselected(items=full)
+        items[:] = [i for i in items if not i.get_closest_marker("full")]
+
+
+_QUICK_SECONDS: dict[str, float] = {}   # quick-tier test id -> its set-up, call and tear-down seconds
+
+
+def pytest_runtest_logreport(report):
+    if "full" not in report.keywords:
+        _QUICK_SECONDS[report.nodeid] = _QUICK_SECONDS.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session, exitstatus):
+    message = over_budget(_QUICK_SECONDS)
+    if message:
+        session.config._budget_message = message
+        if session.exitstatus == 0:
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    message = getattr(config, "_budget_message", None)
+    if message:
+        terminalreporter.section("quick tier over its time budget (tests/tiers.py)", red=True)
+        terminalreporter.write_line(message)
+
+
+# -- fixtures ---------------------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +78,7 @@ def browser():
         b.close()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def lift_env():
     from dp_lab.sim.envs import make_env
     env = make_env("Lift")
@@ -32,7 +86,7 @@ def lift_env():
     env.close()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def stack_env():
     from dp_lab.sim.envs import make_env
     env = make_env("Stack")
@@ -54,6 +108,34 @@ def lowdim_files(tmp_path_factory):
                        progress=False)
     hdf5_to_zarr(h5, d / "low.zarr")
     return h5, d / "low.zarr"
+
+
+@pytest.fixture(scope="session")
+def executed_notebook(tmp_path_factory):
+    """``run(path)`` -> the executed copy of notebook ``path`` (a path), each notebook executed once a run,
+    in the mode DP_LAB_FAST says, in a scratch copy (what it writes lands there, never in notebooks/). The
+    notebook tests and the site test share these runs; a failed run fails every test that asks for it."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    import build_site
+
+    from dp_lab.runtime import is_fast
+
+    work = tmp_path_factory.mktemp("executed")
+    done: dict[Path, Path | BaseException] = {}
+
+    def run(path: Path) -> Path:
+        path = Path(path).resolve()
+        if path not in done:
+            into = work / path.parent.relative_to(ROOT)   # notebooks/ or notebooks/solutions/
+            try:
+                build_site.execute(path, into, fast=is_fast(), timeout=1800)
+                done[path] = into / "notebooks" / path.name
+            except Exception as exc:  # noqa: BLE001 - kept, and raised to each test that asks
+                done[path] = exc
+        if isinstance(done[path], BaseException):
+            raise done[path]
+        return done[path]
+    return run
 
 
 @pytest.fixture(autouse=True)

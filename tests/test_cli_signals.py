@@ -1,6 +1,7 @@
 """Nothing lost under kills, Ctrl-C, races, a read-only mount and a full disk: real processes, real signals.
 
 Each test runs ``python -m dp_lab`` in a subprocess, as a user would, and checks what is on disk after.
+All of them are in the full tier (``pytest --full``): signals and races take real seconds.
 """
 
 import os
@@ -18,6 +19,8 @@ import torch
 
 from dp_lab import safety
 from dp_lab.data.replay_buffer import ReplayBuffer
+
+pytestmark = pytest.mark.full
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample"
 EXPORT = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "lift_lowdim.pt"

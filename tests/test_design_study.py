@@ -13,6 +13,22 @@ TINY = ["train.batch_size=16", "train.warmup_steps=1", "train.val_every=5", "tra
         "transformer.n_layer=1", "transformer.n_head=2", "transformer.n_emb=32"]
 
 
+def test_the_command_runs_the_grid_at_its_smallest(lowdim_files, tmp_path):
+    """The quick tier's run of ``study design``: one seed, one episode a cell, no study episodes."""
+    _, zarr_path = lowdim_files
+    r = subprocess.run([sys.executable, "-m", "dp_lab", "study", "design", "--tasks", "Lift", "--budget", "Lift=0.3",
+                        "--seeds", "0", "--episodes", "1", "--study-episodes", "0", "--max-steps", "8",
+                        "--data", f"Lift={zarr_path}", "--workers", "1", "--work", str(tmp_path / "work"),
+                        "--set", *TINY, "--json", str(tmp_path / "d.json"), "--plot", str(tmp_path / "d.png")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads((tmp_path / "d.json").read_text())
+    assert {(c["backbone"], c["action_space"]) for c in res["cells"]} == {
+        (b, s) for b in design_study.BACKBONES for s in design_study.SPACES}
+    assert all(c["episodes"] == 1 and len(c["seed_rates"]) == 1 for c in res["cells"])
+
+
+@pytest.mark.full
 def test_the_grid_gives_every_cell_the_same_seconds_and_reports_each_seed(lowdim_files, tmp_path):
     _, zarr_path = lowdim_files
     out_json, out_png = tmp_path / "design.json", tmp_path / "design.png"
@@ -110,6 +126,7 @@ def test_the_shipped_grid_backs_notebook_06_and_the_readme():
         assert rec["design_run"] == design_study.pick(res, "Stack", **where)["run"]
 
 
+@pytest.mark.full
 def test_an_image_cell_per_backbone_trains_from_both_cameras(tmp_path):
     """``--obs image``: the Lift image presets (lift_image, lift_image_transformer) on rendered cameras,
     one action space and one seed, each cell with the same seconds; the run names say image."""

@@ -8,7 +8,6 @@ import pytest
 
 from dp_lab.checkpoint import load_policy
 from dp_lab.runtime import shipped
-from dp_lab.sim.envs import make_env
 from dp_lab.sim.rollout import evaluate
 
 needs_gl = pytest.mark.skipif(
@@ -16,6 +15,7 @@ needs_gl = pytest.mark.skipif(
     reason="rendering switched off (MUJOCO_GL=disable); run with MUJOCO_GL=egl")
 
 
+@pytest.mark.full
 @needs_gl
 def test_two_workers_match_the_serial_run_seed_for_seed():
     policy = load_policy(shipped("checkpoints", "lift_lowdim.pt"))
@@ -35,13 +35,9 @@ def test_two_workers_match_the_serial_run_seed_for_seed():
         assert np.array_equal(np.stack(a["frames"]), np.stack(b["frames"]))
 
 
-def test_workers_are_checked_before_any_episode():
+def test_workers_are_checked_before_any_episode(lift_env):
     policy = load_policy(shipped("checkpoints", "lift_lowdim.pt"))
     with pytest.raises(ValueError, match="workers must be an int >= 1"):
         evaluate(policy, task="Lift", n_episodes=2, workers=0, progress=False)
-    env = make_env("Lift")
-    try:
-        with pytest.raises(ValueError, match="workers > 1 makes an env in each process"):
-            evaluate(policy, task="Lift", n_episodes=2, workers=2, env=env, progress=False)
-    finally:
-        env.close()
+    with pytest.raises(ValueError, match="workers > 1 makes an env in each process"):
+        evaluate(policy, task="Lift", n_episodes=2, workers=2, env=lift_env, progress=False)

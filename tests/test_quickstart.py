@@ -2,9 +2,12 @@
 
 import json
 
+import pytest
+
 from dp_lab.quickstart import run_lift, run_toy
 
 
+@pytest.mark.full
 def test_quickstart_lift_fast(tmp_path):
     out = run_lift(tmp_path, fast=True)
     assert (tmp_path / "lift.mp4").stat().st_size > 0

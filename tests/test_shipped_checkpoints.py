@@ -38,12 +38,15 @@ def test_record_and_file_agree(name):
     assert policy.cfg.name == rec["config"] and not policy.training
 
 
-@pytest.mark.parametrize("name,n", [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_image", 1),
-                                    ("mycobot_lowdim", 3), ("lift_lowdim_5demos", 2), ("stack_lowdim_transformer", 1),
-                                    ("stack_lowdim_absolute", 2), ("lift_lowdim_design_delta", 2),
-                                    ("lift_lowdim_design_absolute", 1), ("can_lowdim", 2), ("square_lowdim", 1),
-                                    ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1),
-                                    ("square_image_mh", 1)])
+REPLAYS = [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_image", 1), ("mycobot_lowdim", 3),
+           ("lift_lowdim_5demos", 2), ("stack_lowdim_transformer", 1), ("stack_lowdim_absolute", 2),
+           ("lift_lowdim_design_delta", 2), ("lift_lowdim_design_absolute", 1), ("can_lowdim", 2), ("square_lowdim", 1),
+           ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1), ("square_image_mh", 1)]
+
+
+# the quick tier replays the first policy (4 s); the full tier every one
+@pytest.mark.parametrize("name,n", [r if r[0] == "lift_lowdim" else pytest.param(*r, marks=pytest.mark.full)
+                                    for r in REPLAYS])
 def test_first_recorded_episodes_replay(name, n):
     """On the kind of CPU the records were made on (vendor and vector ISA, ``runtime.cpu_kind``), the
     first episodes replay step for step. On another (oneDNN picks other kernels, so the last bits of a

@@ -1,7 +1,9 @@
 """The course as a static site: ``tools/build_site.py`` builds it, and a real browser reads it.
 
-One build for the whole module, in fast mode, of two notebooks: 01 (plots, math, a progress bar) and 04
-(plots and videos). Then Debian's chromium, driven by playwright (which downloads no browser here),
+One build for the whole module (full tier), of two notebooks: 01 (plots, math, a progress bar) and 04
+(plots and videos), from the runs of those notebooks that the notebook tests made (``--executed``), so
+each notebook executes once a test run; in fast mode under ``DP_LAB_FAST=1``, as CI runs it. The
+refusals need no build and are in the quick tier. Then Debian's chromium, driven by playwright (which downloads no browser here),
 opens every page from a local HTTP server, starting at the index and following every link: no console
 error, every image shown, every video playable from its own .mp4 file, every link to a page that
 loads, and nothing fetched from another host. Without a chromium on the machine the browser tests skip
@@ -25,6 +27,8 @@ from urllib.parse import urldefrag, urlparse
 
 import pytest
 
+from dp_lab.runtime import is_fast
+
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = [sys.executable, str(ROOT / "tools" / "build_site.py")]
 ONLY = ("01", "04")
@@ -36,19 +40,22 @@ def notebook_hashes() -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory):
+def site(tmp_path_factory, executed_notebook):
     out = tmp_path_factory.mktemp("site") / "site"
     before = notebook_hashes()
-    r = subprocess.run([*BUILD, "--fast", "--only", *ONLY, "--out", str(out)], capture_output=True, text=True,
-                       timeout=1800, cwd=ROOT)
+    executed = {executed_notebook(ROOT / "notebooks" / PAGES[n].replace(".html", ".ipynb")).parent for n in ONLY}
+    assert len(executed) == 1
+    r = subprocess.run([*BUILD, *(["--fast"] if is_fast() else []), "--only", *ONLY, "--executed", str(*executed),
+                        "--out", str(out)], capture_output=True, text=True, timeout=1800, cwd=ROOT)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
-    assert f"wrote {out}" in r.stdout
+    assert f"wrote {out}" in r.stdout and "taking 01_multimodal_toy.ipynb as executed in" in r.stdout
     assert notebook_hashes() == before, "building the site changed a notebook in notebooks/"
     return out
 
 
 # -- the build, read as files ----------------------------------------------------------------------
 
+@pytest.mark.full
 def test_the_site_has_a_page_per_notebook_and_docs_page_and_its_media(site):
     docs = sorted(p.stem for p in (ROOT / "docs").glob("*.md"))
     assert "results" in docs
@@ -57,13 +64,14 @@ def test_the_site_has_a_page_per_notebook_and_docs_page_and_its_media(site):
     mark = json.loads((site / ".dp_lab.json").read_text())
     assert mark["dp_lab_kind"] == "site" and "index.html" in mark["entries"]
     record = json.loads((site / "build.json").read_text())
-    assert record["fast"] is True
+    assert record["fast"] is is_fast() and record["executed"]
     assert list(record["notebooks"]) == ["01_multimodal_toy.ipynb", "04_evaluate_stack.ipynb"]
     assert record["notebooks"]["04_evaluate_stack.ipynb"]["videos"] >= 1
     assert all(n["images"] >= 1 for n in record["notebooks"].values())
     assert record["notebooks"]["01_multimodal_toy.ipynb"]["widgets"] >= 1   # tqdm's bar, as text
 
 
+@pytest.mark.full
 def test_videos_and_plots_are_files_beside_the_pages_not_blobs_inside_them(site):
     from dp_lab.video import read_mp4
 
@@ -83,19 +91,21 @@ def test_videos_and_plots_are_files_beside_the_pages_not_blobs_inside_them(site)
         assert f'src="media/{v.name}"' in page04
 
 
+@pytest.mark.full
 def test_pages_show_printed_numbers_math_and_a_fast_mode_warning(site):
     page01 = (site / PAGES["01"]).read_text()
-    assert "fast mode: True" in page01                                   # a printed output
+    assert f"fast mode: {is_fast()}" in page01                           # a printed output
     assert "<math" in page01 and "\\sqrt" not in page01.split("<math", 1)[1][:20000]   # math as MathML
     assert "toy diffusion" in page01 and "██" in page01                  # tqdm's widget, as its last line
     index = (site / "index.html").read_text()
-    assert "Built in fast mode" in index and "the numbers on these pages mean nothing" in page01
+    assert ("Built in fast mode" in index and "the numbers on these pages mean nothing" in page01) is is_fast()
     readme = (ROOT / "README.md").read_text()
     line = next(row for row in readme.splitlines() if "`notebooks/01_multimodal_toy.ipynb`" in row)
     summary = line.rstrip(" |").rsplit("|", 1)[1].strip()
     assert summary.replace("'", "&#x27;") in index or summary in index   # the README's one line, on the index
 
 
+@pytest.mark.full
 def test_the_results_page_keeps_the_readmes_results_and_commands(site):
     page = (site / "results.html").read_text()
     text = html.unescape(re.sub(r"<[^>]+>", "", page))
@@ -123,6 +133,23 @@ def test_it_refuses_a_folder_it_did_not_make_even_with_overwrite(tmp_path):
     assert sorted(os.listdir(mine)) == ["notes.txt"] and (mine / "notes.txt").read_text() == "keep me"
 
 
+def test_a_stale_or_unfinished_executed_copy_and_a_dry_run(tmp_path):
+    import nbformat
+
+    nb = nbformat.read(ROOT / "notebooks" / "01_multimodal_toy.ipynb", as_version=4)
+    (tmp_path / "01_multimodal_toy.ipynb").write_text(nbformat.writes(nb))   # never executed
+    r = run_build("--only", "01", "--executed", str(tmp_path), "--out", str(tmp_path / "site"))
+    assert r.returncode != 0 and "was not executed to the end without an error" in r.stderr, r.stderr
+    nb.cells[-1].source += "\n# edited since"
+    (tmp_path / "01_multimodal_toy.ipynb").write_text(nbformat.writes(nb))
+    r = run_build("--only", "01", "--executed", str(tmp_path), "--out", str(tmp_path / "site"))
+    assert r.returncode != 0 and "its cells differ" in r.stderr, r.stderr
+    r = run_build("--only", "01", "04", "--dry-run", "--out", str(tmp_path / "site"))
+    assert r.returncode == 0 and "dry run: would write" in r.stdout and "from 2 notebooks" in r.stdout, r.stderr
+    assert not (tmp_path / "site").exists()
+
+
+@pytest.mark.full
 def test_it_refuses_its_own_site_without_overwrite_and_the_notebooks_folder_always(site):
     listing = sorted(p.name for p in site.rglob("*"))
     r = run_build("--out", str(site))
@@ -215,6 +242,7 @@ def read_site(browser, served: str, say=lambda msg: None) -> dict:
     return {"pages": seen, "elsewhere": elsewhere, "root": served}
 
 
+@pytest.mark.full
 def test_every_page_loads_without_console_errors(crawl, site):
     pages = crawl["pages"]
     assert {u.rsplit("/", 1)[1] for u in pages} == {p.name for p in site.glob("*.html")}, \
@@ -225,6 +253,7 @@ def test_every_page_loads_without_console_errors(crawl, site):
     assert crawl["elsewhere"] == [], "the site fetched from another host; it must read offline"
 
 
+@pytest.mark.full
 def test_every_image_appears(crawl):
     for name in PAGES.values():
         assert crawl["pages"][crawl["root"] + name]["images"], f"{name} shows no image"
@@ -233,6 +262,7 @@ def test_every_image_appears(crawl):
             assert img["complete"] and img["width"] > 0, f"{url}: {img['src']} did not appear"
 
 
+@pytest.mark.full
 def test_the_videos_play_from_their_mp4_files(crawl):
     videos = crawl["pages"][crawl["root"] + PAGES["04"]]["videos"]
     assert videos, "notebook 04's page shows no video"
@@ -242,6 +272,7 @@ def test_the_videos_play_from_their_mp4_files(crawl):
         assert v["time"] > 0, f"{v['src']} loaded but did not play: {v}"
 
 
+@pytest.mark.full
 def test_the_links_between_pages_work_and_every_page_has_the_same_nav(crawl):
     pages = crawl["pages"]
     for url, info in pages.items():

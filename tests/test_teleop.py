@@ -203,6 +203,7 @@ def test_every_task_in_the_table_and_both_robots_can_be_driven(tmp_path, task, r
         s.close()
 
 
+@pytest.mark.full
 def test_the_teleop_command_serves_the_page_and_stops_on_ctrl_c(tmp_path):
     import os
     import re
@@ -301,6 +302,7 @@ def wait_steps(page, n, timeout=20000):
     page.wait_for_function(f"window.dpTeleop.status && window.dpTeleop.status.steps >= {n}", timeout=timeout)
 
 
+@pytest.mark.full
 def test_the_page_in_chromium_drives_the_arm_by_keys_and_gamepad_and_saves_a_demo(browser, tmp_path):
     from dp_lab.data.robosuite_io import convert
     from dp_lab.teleop.server import TeleopServer
@@ -366,6 +368,7 @@ def test_the_page_in_chromium_drives_the_arm_by_keys_and_gamepad_and_saves_a_dem
         assert json.loads(f["data"].attrs["env_args"])["env_name"] == "Lift" and "mask/train" in f
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("app", ["lab", "notebook"])
 def test_the_widget_in_jupyterlab_and_notebook_7_drives_the_arm(browser, tmp_path, app):
     """The anywidget path end to end: a real Jupyter server and kernel, the widget's frames sent from

@@ -111,6 +111,7 @@ def test_the_reports_update_is_ddpms_posterior():
             assert not torch.allclose(noisy, wrong, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.full
 def test_diffusion_recovers_both_modes_and_regression_does_not(balanced):
     obs, paths, result = balanced
     samples = toy.sample_paths(result, QUERY, seed=1, sampler="ddpm", num_inference_steps=100)
@@ -130,6 +131,7 @@ def test_diffusion_recovers_both_modes_and_regression_does_not(balanced):
     assert toy.side_switches(single) > 0.5
 
 
+@pytest.mark.full   # the trained toy takes 22 s; DDIM's determinism itself is in test_schedulers
 def test_ddim_is_deterministic_given_the_start_noise(balanced):
     _, _, result = balanced
     sides = toy.fixed_noise_sides(result, QUERY[0], n_starts=10, n_runs=5, seed=0, sampler="ddim", eta=0.0)

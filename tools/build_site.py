@@ -5,6 +5,8 @@
     python tools/build_site.py --out DIR        # somewhere else than build/site
     python tools/build_site.py --overwrite      # replace a site this tool built before
     python tools/build_site.py --only 01 04     # some notebooks only (the index lists those)
+    python tools/build_site.py --executed DIR   # notebooks already executed (DIR/NN_name.ipynb), not run again
+    python tools/build_site.py --dry-run        # check the notebooks, the docs and the output, build nothing
 
 Open ``build/site/index.html`` in a browser; nothing runs there, and nothing is fetched from elsewhere.
 
@@ -284,6 +286,29 @@ def footer(pages: list[Page], current: Page | None) -> str:
 
 # -- notebooks --------------------------------------------------------------------------------
 
+def executed_copy(path: Path, executed: Path, fast: bool):
+    """The executed copy of notebook ``path`` in folder ``executed`` (what the test suite's notebook run left
+    there), checked to be this notebook as it is now, run in the mode ``fast`` says: the same cells, each
+    cell run, none failed."""
+    import nbformat
+
+    copy = executed / path.name
+    if not copy.is_file():
+        raise SystemExit(f"build_site: --executed {executed}: no {path.name} there")
+    nb = nbformat.read(copy, as_version=4)
+    now = nbformat.read(path, as_version=4)
+    if [(c.cell_type, c.source) for c in nb.cells] != [(c.cell_type, c.source) for c in now.cells]:
+        raise SystemExit(f"build_site: {copy} is not {path} as it is now (its cells differ): execute it again")
+    code = [c for c in nb.cells if c.cell_type == "code" and c.source.strip()]
+    if any(c.get("execution_count") is None for c in code) or \
+            any(o.get("output_type") == "error" for c in code for o in c.get("outputs", [])):
+        raise SystemExit(f"build_site: {copy} was not executed to the end without an error")
+    if nb.metadata.get("dp_lab_fast") != fast:
+        raise SystemExit(f"build_site: {copy} was executed {'at full size' if fast else 'in fast mode'} "
+                         f"(or not by {execute.__name__}()); this build is {'fast' if fast else 'full size'}")
+    return nb
+
+
 def execute(path: Path, work: Path, fast: bool, timeout: int):
     """Execute a copy of ``path`` in ``work``/notebooks (its outputs/ go there), return the executed node."""
     import nbformat
@@ -304,6 +329,7 @@ def execute(path: Path, work: Path, fast: bool, timeout: int):
             os.environ.pop("DP_LAB_FAST", None)
         else:
             os.environ["DP_LAB_FAST"] = old
+    nb.metadata["dp_lab_fast"] = fast   # the mode it ran in, which --executed checks
     nbformat.write(nb, copy)
     return nb
 
@@ -405,8 +431,10 @@ def git_commit() -> str | None:
     return r.stdout.strip() or None
 
 
-def build(site: Path, work: Path, notebooks: list[Path], fast: bool, timeout: int, say=print) -> dict:
-    """Write the whole site into ``site`` (a fresh folder), executing the notebooks in ``work``."""
+def build(site: Path, work: Path, notebooks: list[Path], fast: bool, timeout: int, say=print,
+          executed: Path | None = None) -> dict:
+    """Write the whole site into ``site`` (a fresh folder), executing the notebooks in ``work``, or taking
+    their executed copies from ``executed``."""
     from dp_lab.runtime import REPO_URL
 
     start = time.monotonic()
@@ -419,17 +447,18 @@ def build(site: Path, work: Path, notebooks: list[Path], fast: bool, timeout: in
     media.mkdir(parents=True)
     (site / "site.css").write_text(CSS)
     exporter, markdown = make_exporter(pages)
-    record = {"fast": fast, "built": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-              "commit": git_commit(), "repo": REPO_URL, "notebooks": {}}
+    record = {"fast": fast, "executed": str(executed) if executed else None,
+              "built": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "commit": git_commit(), "repo": REPO_URL, "notebooks": {}}
     for page in pages:
         if not page.is_notebook:
             render_docs(page, markdown, pages, banner, site)
             continue
         t0 = time.monotonic()
-        say(f"executing {page.source.name} ({'fast' if fast else 'full size'}) ...")
+        say(f"executing {page.source.name} ({'fast' if fast else 'full size'}) ..." if executed is None else
+            f"taking {page.source.name} as executed in {executed}")
         from nbclient.exceptions import CellExecutionError
         try:
-            nb = execute(page.source, work, fast, timeout)
+            nb = execute(page.source, work, fast, timeout) if executed is None else executed_copy(page.source, executed, fast)
         except CellExecutionError as exc:
             plain = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))   # the traceback without its terminal colours
             raise SystemExit(f"build_site: {page.source.name} failed, so no site was written:\n{plain}") from None
@@ -454,9 +483,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="replace a site this tool built before (a folder without its mark is never replaced)")
     ap.add_argument("--only", nargs="+", metavar="NN", help="only these notebooks, by number (e.g. 01 04)")
     ap.add_argument("--timeout", type=int, default=3600, help="seconds one cell may run (default 3600)")
+    ap.add_argument("--executed", metavar="DIR",
+                    help="take each notebook already executed from DIR/NN_name.ipynb (it must hold the same cells, "
+                         "run without an error, in the mode --fast says) instead of executing it again")
+    ap.add_argument("--dry-run", action="store_true", help="check the notebooks, the docs and the output; build nothing")
     args = ap.parse_args(argv)
     if args.timeout <= 0:
         ap.error(f"--timeout must be > 0, got {args.timeout}")
+    executed = Path(args.executed) if args.executed else None
+    if executed is not None and not executed.is_dir():
+        ap.error(f"--executed {executed}: no such folder")
 
     sys.path.insert(0, str(ROOT))
     from dp_lab import safety
@@ -468,9 +504,17 @@ def main(argv: list[str] | None = None) -> int:
     except safety.OutputError as exc:
         print(f"build_site: {exc}", file=sys.stderr)
         return 2
+    if executed is not None:   # refused now, before the docs pages are built
+        for p in notebooks:
+            executed_copy(p, executed, args.fast)
+    if args.dry_run:
+        print(f"dry run: would write {out.shown} from {len(notebooks)} notebooks "
+              f"({'taken from ' + str(executed) if executed else 'executed ' + ('fast' if args.fast else 'at full size')})"
+              f" and {len(find_docs())} docs pages")
+        return 0
     t0 = time.monotonic()
     with out.write() as tmp:
-        record = build(tmp, tmp.parent / "work", notebooks, args.fast, args.timeout)
+        record = build(tmp, tmp.parent / "work", notebooks, args.fast, args.timeout, executed=executed)
         shutil.rmtree(tmp.parent / "work")
     n = len(record["notebooks"])
     print(f"wrote {out.shown}: {n} notebook{'s' * (n != 1)}, {len(list((out.path / 'media').iterdir()))} media "

@@ -1,0 +1,37 @@
+"""The quick tier's budget guard (tests/tiers.py) and the tier marks themselves."""
+
+import doctest
+import subprocess
+import sys
+from pathlib import Path
+
+import tiers
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_guard_passes_within_the_budget_and_its_slack_and_fails_past_it_naming_the_slowest():
+    assert tiers.over_budget({"a": 600.0, "b": 119.0}) is None              # 719 s: within 600 s + 20%
+    message = tiers.over_budget({"t::slow": 500.0, "t::mid": 200.0, "t::fast": 21.0}, show=2)
+    assert message and "721 s" in message and "720 s" in message
+    assert "500.0 s t::slow" in message and "200.0 s t::mid" in message and "t::fast" not in message
+    assert tiers.over_budget({"a": 50.0}, budget_s=40.0, slack=0.0) is not None
+    assert doctest.testmod(tiers).failed == 0
+
+
+def test_a_quick_run_deselects_the_full_tier_and_fails_when_over_budget(tmp_path):
+    """A small suite of its own, run with this conftest: the full test is deselected unless --full, and a
+    budget of 0 s fails a run whose tests all passed, naming them."""
+    (tmp_path / "conftest.py").write_text((ROOT / "tests" / "conftest.py").read_text())
+    (tmp_path / "tiers.py").write_text((ROOT / "tests" / "tiers.py").read_text().replace(
+        "BUDGET_S = 600.0", "BUDGET_S = 0.0"))
+    (tmp_path / "test_x.py").write_text("import pytest\n\ndef test_quick():\n    pass\n\n"
+                                        "@pytest.mark.full\ndef test_full():\n    pass\n")
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "-rN", *args,
+                               str(tmp_path)], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    r = run()
+    assert "1 passed, 1 deselected" in r.stdout, r.stdout
+    assert r.returncode == 1 and "quick tier over its time budget" in r.stdout and "test_x.py::test_quick" in r.stdout
+    r = run("--full")
+    assert "2 passed" in r.stdout and r.returncode == 1, r.stdout   # the quick test's time still counts
