@@ -8,6 +8,7 @@ Commands, in the order of the data path:
     states-to-obs  robomimic's dataset_states_to_obs: render cameras and low-dim obs from states
     to-zarr        robomimic-style image hdf5 -> compressed zarr replay buffer
     train, eval, export   a policy from a dataset; its success rate on unseen episodes; a small copy
+    curve          a run's learning curve: each of its snapshots evaluated on the study seeds
     study          horizon / steps / modes (notebook 04), data (03), film (01), design (06): JSON and a plot
     quickstart     the course's main job, end to end
 
@@ -173,6 +174,23 @@ def cmd_eval(a: argparse.Namespace) -> int:
         print(f"video: {a.video}")
     if a.json:
         print(f"json: {a.json}")
+    return 0
+
+
+def cmd_curve(a: argparse.Namespace) -> int:
+    from .curves import learning_curve
+    res = learning_curve(a.run, episodes=a.episodes, seed=a.seed, workers=a.workers, json_path=a.json,
+                         plot=a.plot, overwrite=a.overwrite, max_steps=a.max_steps, n_action_steps=a.action_steps,
+                         sampler=a.sampler, num_inference_steps=a.inference_steps)
+    b, p = res["best"], res["plateau"]
+    print(f"best: step {b['step']}, {b['success_rate']:.0%} ({b['ci95'][0]:.0%}-{b['ci95'][1]:.0%}); "
+          + (f"plateaued from step {p['step']} ({p['train_seconds'] / 60:.1f} min)" if res["status"] == "plateaued"
+             else f"still rising at its last step, {res['last_step']}: train longer to see its plateau"))
+    print(f"measure the pick on the evaluation seeds: python -m dp_lab eval --checkpoint "
+          f"{Path(a.run) / 'snapshots' / ('step_%08d.pt' % b['step'])} --episodes 50")
+    for path in (a.json, a.plot):
+        if path:
+            print(f"{'json' if path == a.json else 'plot'}: {path}")
     return 0
 
 
@@ -429,6 +447,23 @@ def build_parser() -> argparse.ArgumentParser:
                    "(same results as 1, seed for seed)")
     _overwrite(c)
     c.set_defaults(func=cmd_eval)
+
+    c = _add(sub, "curve", "a run's learning curve: each snapshot evaluated on the same study episodes",
+             "evaluate every snapshot a run kept (train --set train.snapshot_every=N) on the same episodes of the "
+             "study seeds (2,000,000 up), with Wilson intervals; resumes from --json; prints the best step to "
+             "measure on the evaluation seeds")
+    c.add_argument("--run", required=True, help="a train --out folder with snapshots/")
+    c.add_argument("--episodes", type=_int(1, 100_000), default=20)
+    c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the study seeds, 2,000,000)")
+    c.add_argument("--json", default=None, help="keep the curve here (and resume from it)")
+    c.add_argument("--plot", default=None, help="plot it here (.png): success against steps and minutes")
+    c.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="default: the checkpoint's config")
+    c.add_argument("--inference-steps", type=_int(1, 100_000), default=None)
+    c.add_argument("--action-steps", type=_int(1, 1024), default=None, help="T_a to execute per chunk (default: config)")
+    c.add_argument("--max-steps", type=_int(1, 100_000), default=None)
+    c.add_argument("--workers", type=_int(1, 256), default=1, help="processes playing episodes, a core each")
+    c.add_argument("--overwrite", action="store_true", help="start --json again when it holds other settings")
+    c.set_defaults(func=cmd_curve)
 
     c = _add(sub, "export", "a small, shippable copy of a checkpoint: EMA weights only, fp16")
     c.add_argument("--checkpoint", required=True)

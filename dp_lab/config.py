@@ -218,6 +218,8 @@ class TrainConfig:
     val_every: int = 100               # steps between validation losses
     sample_every: int = 250            # steps between sampled-action MSE on a fixed training batch
     checkpoint_every: int = 500        # steps between checkpoints (and one at the end)
+    snapshot_every: int = 0            # learning-curve snapshots (EMA weights) every N steps; 0: none (dp_lab.snapshots)
+    snapshot_spacing: str = "linear"   # "linear": N, 2N, 3N, ...; "log": N, 2N, 4N, ...; and at the last step
     seed: int = 0                      # seeds torch, numpy and the data order
     precision: str = "auto"            # "fp32", "bf16" (autocast), "fp16" (CUDA), or "auto": bf16 where it is
                                        # faster (measured at start-up; dp_lab.precision), else fp32
@@ -226,6 +228,9 @@ class TrainConfig:
         _check_types(self)
         _require(self.precision in ("auto", "fp32", "bf16", "fp16"), "TrainConfig.precision",
                  f"{self.precision!r} is not auto, fp32, bf16 or fp16")
+        _require(self.snapshot_spacing in ("linear", "log"), "TrainConfig.snapshot_spacing",
+                 f"{self.snapshot_spacing!r} is not linear or log")
+        _require(0 <= self.snapshot_every <= 100_000_000, "TrainConfig.snapshot_every", "must be in [0, 1e8] (0: none)")
         steps = 100_000_000
         _at_most(self, {"batch_size": 65_536, "num_steps": steps, "grad_accum": 1024, "val_every": steps,
                         "sample_every": steps, "checkpoint_every": steps, "warmup_steps": steps, "lr": 10.0,

@@ -1,11 +1,12 @@
 """A training run's folder: what ``train`` may do with ``--out``, decided before any work.
 
-A run folder holds ``checkpoint.pt`` and ``metrics.jsonl`` and a ``.dp_lab.json`` stamp, nothing else of
-dp_lab's. By default ``train`` resumes the checkpoint there, if its config is the one asked for
+A run folder holds ``checkpoint.pt`` and ``metrics.jsonl``, its learning curve's ``snapshots/`` if it keeps
+them (:mod:`dp_lab.snapshots`), and a ``.dp_lab.json`` stamp, nothing else of dp_lab's. By default ``train`` resumes the checkpoint there, if its config is the one asked for
 (otherwise it refuses, naming each field that differs). ``--resume`` requires a checkpoint and may
 extend it to more steps; ``--no-resume`` refuses a folder that holds one, unless ``--overwrite``, when
 the new run trains aside and replaces the old one only when it ends. A resumed run first drops the
-rows a killed run logged past its checkpoint, so ``metrics.jsonl`` holds each step once.
+rows a killed run logged past its checkpoint, and its snapshots, so ``metrics.jsonl`` and the curve hold
+each step once.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ from pathlib import Path
 
 from . import safety
 
-__all__ = ["RUN_FILES", "prepare_run", "truncate_metrics", "discard_unstarted"]
+__all__ = ["RUN_FILES", "RUN_ENTRIES", "prepare_run", "truncate_metrics", "discard_unstarted"]
 
-RUN_FILES = ("checkpoint.pt", "metrics.jsonl")   # all that train writes into its --out folder
+RUN_FILES = ("checkpoint.pt", "metrics.jsonl")   # the files train writes into its --out folder
+RUN_ENTRIES = (*RUN_FILES, "snapshots")          # and the folder of its snapshots (dp_lab.snapshots.FOLDER)
 
 
 def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, rank: int = 0, dataset=None):
@@ -46,6 +48,10 @@ def prepare_run(out_dir, cfg, reads=(), resume="auto", overwrite: bool = False, 
         if (out / name).is_symlink() or (out / name).is_dir():
             raise safety.OutputError(f"{out / name} is a {'link' if (out / name).is_symlink() else 'folder'}; "
                                      "train writes only plain files of its own there: choose a new --out")
+    snaps = out / RUN_ENTRIES[2]
+    if snaps.is_symlink() or (snaps.exists() and safety.mark_of(snaps) != "snapshots"):
+        raise safety.OutputError(f"{snaps} is not a snapshots folder dp_lab made; train keeps its snapshots "
+                                 "there: move it away, or choose a new --out")
     ckpt_path = out / "checkpoint.pt"
     if ckpt_path.exists() or ckpt_path.is_symlink():
         kind = safety.mark_of(ckpt_path)
@@ -97,6 +103,8 @@ def _check_resumable(ckpt: dict, path, cfg, extend: bool) -> None:
                 if v in ("auto", used):
                     continue
                 was = used
+            if (part, f) in (("train", "snapshot_every"), ("train", "snapshot_spacing")):
+                continue   # which snapshots are kept changes no weight: a resumed run may keep others
             if was != v and (part, f) != ("train", "num_steps"):   # num_steps: below
                 diff.append(f"{part}.{f} was {was!r}, now {v!r}")
     if diff:

@@ -59,6 +59,7 @@ def seed_everything(seed: int) -> torch.Generator:
 #       every sample_every:  train_action_mse_error = MSE(EMA policy's sampled chunk, demo chunk)
 #                            on one fixed training batch (as in the reference loop)
 #       every checkpoint_every (and at the end): checkpoint.pt, written atomically
+#       at the snapshot steps (train.snapshot_every, dp_lab.snapshots): the EMA weights, for the curve
 #
 # Under torchrun each process takes its share of every batch and DDP averages the gradients.
 
@@ -68,7 +69,8 @@ import time as _time
 from pathlib import Path as _Path
 
 from .data.dataset import open_replay_buffer  # noqa: E402 - the dataset a run trains on, cached if an hdf5
-from .runs import RUN_FILES, prepare_run, truncate_metrics  # noqa: E402 - what train may do with --out
+from .runs import RUN_ENTRIES, RUN_FILES, prepare_run, truncate_metrics  # noqa: E402 - what train may do with --out
+from .snapshots import drop_snapshots_after, is_snapshot_step, save_snapshot  # noqa: E402 - the curve's points
 
 __all__ += ["open_replay_buffer", "images_in_memory", "train", "prepare_run"]
 
@@ -220,9 +222,9 @@ def train(cfg, dataset: str | _os.PathLike, out_dir: str | _os.PathLike, resume:
         if rank == 0:
             run_dir.mkdir(parents=True, exist_ok=True)
             stack.enter_context(safety.lock_dir(run_dir, wait=False, what="trained"))
-            if safety.mark_of(run_dir) != "train_run":
-                safety.stamp_dir(run_dir, "train_run", entries=list(RUN_FILES))
+            safety.stamp_dir(run_dir, "train_run", entries=list(RUN_ENTRIES))   # a stamp of before snapshots, too
             truncate_metrics(run_dir / "metrics.jsonl", int(ckpt["step"]) if ckpt else 0)
+            drop_snapshots_after(run_dir, int(ckpt["step"]) if ckpt else 0)
         try:
             summary = _train(cfg, dataset, run_dir, ckpt, progress, stop_at, log, rank, world,
                              other_data_ok=resume == "must")
@@ -327,18 +329,19 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
                                  earlier=ckpt.get("meta", {}).get("precision") if ckpt else None, log=log)
     scaler = grad_scaler(precision, device)
 
+    def meta(metrics):
+        return {"dataset": str(_Path(dataset)), "dataset_fingerprint": fingerprint, "train_seconds": elapsed,
+                "device": str(device), "world_size": world, "train_episodes": len(train_ids),
+                "val_episodes": len(val_ids), "precision": precision, "metrics": metrics,
+                "torch": str(torch.__version__)}
+
     def save(metrics):
         if rank != 0:
             return
         save_checkpoint(ckpt_path, {
             "config": cfg.to_dict(), "shapes": shapes, "model": policy.state_dict(), "ema": ema.state_dict(),
             "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(), "step": step,
-            "torch_rng": torch.get_rng_state(), "noise_rng": gen.get_state(),
-            "meta": {"dataset": str(_Path(dataset)), "dataset_fingerprint": fingerprint,
-                     "train_seconds": elapsed, "device": str(device),
-                     "world_size": world, "train_episodes": len(train_ids), "val_episodes": len(val_ids),
-                     "precision": precision,
-                     "metrics": metrics, "torch": str(torch.__version__)}})
+            "torch_rng": torch.get_rng_state(), "noise_rng": gen.get_state(), "meta": meta(metrics)})
 
     @torch.no_grad()
     def validate() -> float | None:
@@ -418,6 +421,10 @@ def _train(cfg, dataset: _Path, out_dir: _Path, ckpt: dict | None, progress: boo
                     with open(fd, "a") as f:   # never through a link (prepare_run refuses one, too)
                         f.write(_json.dumps(row) + "\n")
                     bar.set_postfix(loss=f"{row['loss']:.4f}", val=row.get("val_loss"))
+                if rank == 0 and is_snapshot_step(step, tc.snapshot_every, tc.snapshot_spacing, tc.num_steps):
+                    elapsed = _time.perf_counter() - t0
+                    save_snapshot(out_dir, {"config": cfg.to_dict(), "shapes": shapes, "step": step,
+                                            "ema": ema.state_dict(), "meta": meta(last)})
                 if step % tc.checkpoint_every == 0 or step == end:
                     elapsed = _time.perf_counter() - t0
                     save(last)

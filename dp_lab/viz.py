@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["image_grid", "plot_horizons", "plot_compression", "plot_metrics", "plot_study", "plot_modes",
-           "plot_chunks", "plot_failure_phases", "plot_workspace", "plot_data_study", "plot_film_study"]
+           "plot_chunks", "plot_failure_phases", "plot_workspace", "plot_data_study", "plot_film_study",
+           "plot_learning_curves"]
 
 
 def image_grid(images, ncols: int = 5, titles=None, size: float = 1.8):
@@ -309,3 +310,32 @@ def plot_film_study(result: dict):
     ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def plot_learning_curves(curves: dict[str, dict], axes=None):
+    """Success (with its Wilson interval, shaded) against training steps and against training minutes,
+    one line per curve of :func:`dp_lab.curves.learning_curve` ({label: curve}); the plateau's start
+    marked where a curve has plateaued."""
+    import matplotlib.pyplot as plt
+
+    if axes is None:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for label, c in curves.items():
+        pts = sorted(c["points"], key=lambda p: p["step"])
+        rate = [p["success_rate"] for p in pts]
+        lo, hi = [p["ci95"][0] for p in pts], [p["ci95"][1] for p in pts]
+        for ax, x in zip(axes, ([p["step"] for p in pts], [p["train_seconds"] / 60 for p in pts])):
+            line, = ax.plot(x, rate, "o-", ms=3, label=f"{label} ({c.get('status', '?')})")
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+            plateau = c.get("plateau")
+            if plateau and c.get("status") == "plateaued":
+                px = plateau["step"] if ax is axes[0] else plateau["train_seconds"] / 60
+                ax.axvline(px, color=line.get_color(), ls=":", lw=1)
+    n = {c["settings"]["episodes"] for c in curves.values()}
+    axes[0].set(xlabel="training steps", ylabel=f"success ({'/'.join(map(str, sorted(n)))} study episodes)",
+                ylim=(-0.02, 1.02))
+    axes[0].set_xscale("log")
+    axes[1].set(xlabel="training minutes (wall clock of the run)")
+    axes[0].legend(fontsize=7, loc="lower right")
+    axes[0].figure.tight_layout()
+    return axes[0].figure

@@ -515,7 +515,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     with out.write() as tmp:
         record = build(tmp, tmp.parent / "work", notebooks, args.fast, args.timeout, executed=executed)
-        shutil.rmtree(tmp.parent / "work")
+        shutil.rmtree(tmp.parent / "work", ignore_errors=True)   # absent when every notebook came --executed
     n = len(record["notebooks"])
     print(f"wrote {out.shown}: {n} notebook{'s' * (n != 1)}, {len(list((out.path / 'media').iterdir()))} media "
           f"files, in {(time.monotonic() - t0) / 60:.1f} min; open {posixpath.join(str(out.shown), 'index.html')}")

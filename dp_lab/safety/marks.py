@@ -94,6 +94,12 @@ def foreign(p: Path, kind: str) -> str | None:
     extra = sorted(n for n in set(os.listdir(p)) - (entries or set()) if not TMP.match(n))
     if extra:
         return repr(extra[0])
+    for name in sorted((entries or set()) - {STAMP}):   # a folder of dp_lab's inside: checked the same way
+        sub = p / name
+        if sub.is_dir() and not sub.is_symlink() and (sub / STAMP).is_file():
+            inner = foreign(sub, dir_mark(sub)[0])
+            if inner:
+                return f"{name}/{inner}"
     if tree is not None:
         now = _tree(p)
         changed = [k for k in sorted(set(tree) | set(now)) if now.get(k) != tree.get(k)]

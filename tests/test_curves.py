@@ -1,0 +1,161 @@
+"""Learning curves: snapshots kept on a schedule while training (dp_lab.snapshots), evaluated on the study
+seeds with Wilson intervals (dp_lab.curves, ``python -m dp_lab curve``), resumed, summarised and plotted."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from dp_lab import curves, snapshots
+from dp_lab.checkpoint import load_checkpoint, load_policy
+from dp_lab.config import TrainConfig, UnetConfig, get_preset, replace
+from dp_lab.train import train
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample" / "image.hdf5"
+
+
+def tiny(steps=6, every=2, spacing="log"):
+    return replace(get_preset("lift_lowdim"), unet=UnetConfig(down_dims=(16, 32), diffusion_step_embed_dim=16),
+                   train=TrainConfig(batch_size=16, num_steps=steps, warmup_steps=2, val_every=3, sample_every=3,
+                                     checkpoint_every=3, snapshot_every=every, snapshot_spacing=spacing))
+
+
+@pytest.fixture(scope="module")
+def buffer_path(tmp_path_factory):
+    from dp_lab.data.robosuite_io import hdf5_to_zarr
+    d = tmp_path_factory.mktemp("zarr")
+    hdf5_to_zarr(SAMPLE, d / "lift.zarr")
+    return d / "lift.zarr"
+
+
+@pytest.fixture(scope="module")
+def run(buffer_path, tmp_path_factory):
+    out = tmp_path_factory.mktemp("curve") / "run"
+    train(tiny(), buffer_path, out, progress=False)
+    return out
+
+
+def test_the_schedules():
+    for every in (1, 3, 250):
+        for n in (1, 5, 249, 250, 1000, 4001):
+            for spacing in snapshots.SPACINGS:
+                steps = snapshots.snapshot_steps(every, spacing, n)
+                assert steps == [s for s in range(1, n + 1) if snapshots.is_snapshot_step(s, every, spacing, n)]
+                assert steps[-1] == n and steps == sorted(set(steps))
+    assert snapshots.snapshot_steps(100, "log", 1000) == [100, 200, 400, 800, 1000]
+    assert snapshots.snapshot_steps(0, "linear", 1000) == []
+    with pytest.raises(ValueError, match="TrainConfig.snapshot_spacing"):
+        TrainConfig(snapshot_spacing="cubic")
+    with pytest.raises(ValueError, match="TrainConfig.snapshot_every"):
+        TrainConfig(snapshot_every=-1)
+
+
+def test_a_run_keeps_ema_snapshots_at_its_schedule_and_its_last_step(run):
+    got = snapshots.list_snapshots(run)
+    assert [s for s, _ in got] == [2, 4, 6]
+    final = load_checkpoint(run / "checkpoint.pt")
+    seconds = []
+    for step, path in got:
+        snap = load_checkpoint(path)
+        assert snap["step"] == step and snap["model"] == {} and "optimizer" not in snap
+        assert snap["config"] == final["config"] and snap["shapes"] == final["shapes"]
+        seconds.append(snap["meta"]["train_seconds"])
+        assert path.stat().st_size < (run / "checkpoint.pt").stat().st_size / 2
+    assert seconds == sorted(seconds) and seconds[0] > 0
+    last = load_checkpoint(got[-1][1])["ema"]["model"]
+    for k, v in final["ema"]["model"].items():   # the last snapshot is the run's EMA policy, exactly
+        assert torch.equal(v, last[k]), k
+    assert not load_policy(got[0][1]).training
+
+
+def test_a_resumed_run_drops_the_snapshots_a_killed_run_took_past_its_checkpoint(buffer_path, run, tmp_path):
+    part = tmp_path / "part"
+    train(tiny(), buffer_path, part, progress=False, stop_at=3)   # checkpoint at 3, snapshot at 2
+    ghost = load_checkpoint(snapshots.list_snapshots(run)[-1][1])   # as if a killed run had reached step 4
+    snapshots.save_snapshot(part, {**ghost, "step": 4})
+    assert [s for s, _ in snapshots.list_snapshots(part)] == [2, 4]
+    train(tiny(), buffer_path, part, progress=False)
+    assert [s for s, _ in snapshots.list_snapshots(part)] == [2, 4, 6]
+    for (_, a), (_, b) in zip(snapshots.list_snapshots(run), snapshots.list_snapshots(part)):   # resume is exact
+        wa, wb = load_checkpoint(a)["ema"]["model"], load_checkpoint(b)["ema"]["model"]
+        for k in wa:
+            torch.testing.assert_close(wa[k], wb[k], atol=1e-5, rtol=1e-5, msg=k)
+
+
+def test_a_file_put_among_the_snapshots_keeps_the_run_from_being_replaced(buffer_path, run, tmp_path):
+    import shutil
+
+    from dp_lab import safety
+    copy = tmp_path / "copy"
+    shutil.copytree(run, copy)
+    (copy / "snapshots" / "notes.txt").write_text("mine")
+    with pytest.raises(safety.OutputError, match="notes.txt"):
+        train(tiny(), buffer_path, copy, progress=False, resume=False, overwrite=True)
+    assert (copy / "snapshots" / "notes.txt").read_text() == "mine"
+
+
+def point(step, successes, n=20, seconds=None):
+    from dp_lab.sim.rollout import wilson_interval
+    return {"step": step, "train_seconds": seconds if seconds is not None else step / 10.0,
+            "success_rate": successes / n, "ci95": list(wilson_interval(successes, n))}
+
+
+def test_the_summary_reads_best_plateau_and_first_steps_off_the_points():
+    rising = [point(250, 2), point(500, 9), point(1000, 14), point(2000, 19)]
+    s = curves.summarise(rising)
+    assert s["status"] == "rising" and s["best"]["step"] == 2000 and s["plateau"]["step"] == 2000
+    assert s["first_reaching"] == {"0.5": {"step": 1000, "train_seconds": 100.0},
+                                   "0.8": {"step": 2000, "train_seconds": 200.0},
+                                   "0.9": {"step": 2000, "train_seconds": 200.0}}
+    flat = [point(250, 3), point(500, 18), point(1000, 20), point(2000, 19), point(4000, 20)]
+    s = curves.summarise(list(reversed(flat)))   # any order
+    # 18/20 (70-97%) does not hold 20/20 in its interval; 20/20 (84-100%) holds every later rate
+    assert s["status"] == "plateaued" and s["plateau"]["step"] == 1000 and s["best"]["step"] == 4000
+    assert curves.summarise([point(100, 0)])["first_reaching"]["0.5"] is None
+    with pytest.raises(ValueError, match="at least one point"):
+        curves.summarise([])
+
+
+def test_the_curve_evaluates_each_snapshot_once_on_the_study_seeds_and_resumes(run, tmp_path, monkeypatch):
+    import dp_lab.evaluate as evaluate
+
+    calls = []
+    real = evaluate.evaluate_checkpoint
+
+    def counting(path, **kw):
+        calls.append((Path(path).name, kw["seed"], kw["episodes"]))
+        return real(path, **kw)
+    monkeypatch.setattr(evaluate, "evaluate_checkpoint", counting)
+    out = tmp_path / "curve.json"
+    res = curves.learning_curve(run, episodes=2, max_steps=10, json_path=out, plot=tmp_path / "curve.png",
+                                progress=False, log=lambda *_: None)
+    assert calls == [(f"step_{s:08d}.pt", 2_000_000, 2) for s in (2, 4, 6)]
+    assert [p["step"] for p in res["points"]] == [2, 4, 6]
+    for p in res["points"]:
+        assert p["episodes"] == 2 and len(p["per_episode"]) == 2 and p["ci95"][0] <= p["success_rate"] <= p["ci95"][1]
+        assert [e["seed"] for e in p["per_episode"]] == [2_000_000, 2_000_001]
+    assert res["status"] in ("rising", "plateaued") and res["best"]["step"] in (2, 4, 6)
+    assert json.loads(out.read_text())["points"] == res["points"]
+    assert (tmp_path / "curve.png").stat().st_size > 10_000
+    calls.clear()
+    again = curves.learning_curve(run, episodes=2, max_steps=10, json_path=out, progress=False)
+    assert calls == [] and again["points"] == res["points"]   # nothing evaluated twice
+    with pytest.raises(Exception, match="pass --overwrite to start it again"):
+        curves.learning_curve(run, episodes=3, max_steps=10, json_path=out, progress=False)
+
+
+def test_the_command(run, tmp_path):
+    base = [sys.executable, "-m", "dp_lab", "curve", "--episodes", "1", "--max-steps", "5"]
+    r = subprocess.run([*base, "--run", str(run), "--json", str(tmp_path / "c.json"), "--plot", str(tmp_path / "c.png")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "step       6: " in r.stdout and ("plateaued from step" in r.stdout or "still rising" in r.stdout)
+    assert "python -m dp_lab eval --checkpoint" in r.stdout
+    assert curves.read_curve(tmp_path / "c.json")["settings"]["episodes"] == 1
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = subprocess.run([*base, "--run", str(empty)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "train.snapshot_every=N" in r.stderr
