@@ -13,6 +13,9 @@ from tiers import over_budget
 
 ROOT = Path(__file__).resolve().parents[1]
 
+if os.environ.get("PYTEST_XDIST_WORKER"):   # pytest -n 2: a core a worker, and a thread for each process it starts
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 
 # -- the tiers --------------------------------------------------------------------------------------
 

@@ -3,7 +3,7 @@
 The ranges live in one table, ``dp_lab.exercises.EXERCISES``. This file checks that the table and
 the notebooks agree: each notebook ends with 3-5 exercises and a questionnaire, states each of its
 exercises' ranges word for word (``exercises.stated(id)``), and its solutions notebook checks every
-one with ``exercises.check(id, ...)``. The solutions notebooks themselves run under nbmake (in fast
+one with ``exercises.check(id, ...)``. The solutions notebooks themselves run in the full tier (in fast
 mode in CI), where a ``check`` outside its range fails the run.
 """
 

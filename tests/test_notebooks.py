@@ -118,6 +118,7 @@ def test_each_notebooks_setup_cells_run_in_a_fresh_interpreter(tmp_path):
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")   # under -n N --dist loadgroup, on the worker that builds the site from them
 @pytest.mark.parametrize("path", ALL, ids=IDS)
 def test_the_notebook_runs_to_the_end(path, executed_notebook):
     copy = executed_notebook(path)   # raises the cell's error if one failed

@@ -1,4 +1,4 @@
-"""Course conventions every notebook keeps (nbmake executes them; this checks how they are committed)."""
+"""Course conventions every notebook keeps (tests/test_notebooks.py runs them; this checks how they are committed)."""
 
 import json
 from pathlib import Path

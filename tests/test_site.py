@@ -56,6 +56,7 @@ def site(tmp_path_factory, executed_notebook):
 # -- the build, read as files ----------------------------------------------------------------------
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_the_site_has_a_page_per_notebook_and_docs_page_and_its_media(site):
     docs = sorted(p.stem for p in (ROOT / "docs").glob("*.md"))
     assert "results" in docs
@@ -72,6 +73,7 @@ def test_the_site_has_a_page_per_notebook_and_docs_page_and_its_media(site):
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_videos_and_plots_are_files_beside_the_pages_not_blobs_inside_them(site):
     from dp_lab.video import read_mp4
 
@@ -92,6 +94,7 @@ def test_videos_and_plots_are_files_beside_the_pages_not_blobs_inside_them(site)
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_pages_show_printed_numbers_math_and_a_fast_mode_warning(site):
     page01 = (site / PAGES["01"]).read_text()
     assert f"fast mode: {is_fast()}" in page01                           # a printed output
@@ -106,6 +109,7 @@ def test_pages_show_printed_numbers_math_and_a_fast_mode_warning(site):
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_the_results_page_keeps_the_readmes_results_and_commands(site):
     page = (site / "results.html").read_text()
     text = html.unescape(re.sub(r"<[^>]+>", "", page))
@@ -150,6 +154,7 @@ def test_a_stale_or_unfinished_executed_copy_and_a_dry_run(tmp_path):
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_it_refuses_its_own_site_without_overwrite_and_the_notebooks_folder_always(site):
     listing = sorted(p.name for p in site.rglob("*"))
     r = run_build("--out", str(site))
@@ -243,6 +248,7 @@ def read_site(browser, served: str, say=lambda msg: None) -> dict:
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_every_page_loads_without_console_errors(crawl, site):
     pages = crawl["pages"]
     assert {u.rsplit("/", 1)[1] for u in pages} == {p.name for p in site.glob("*.html")}, \
@@ -254,6 +260,7 @@ def test_every_page_loads_without_console_errors(crawl, site):
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_every_image_appears(crawl):
     for name in PAGES.values():
         assert crawl["pages"][crawl["root"] + name]["images"], f"{name} shows no image"
@@ -263,6 +270,7 @@ def test_every_image_appears(crawl):
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_the_videos_play_from_their_mp4_files(crawl):
     videos = crawl["pages"][crawl["root"] + PAGES["04"]]["videos"]
     assert videos, "notebook 04's page shows no video"
@@ -273,6 +281,7 @@ def test_the_videos_play_from_their_mp4_files(crawl):
 
 
 @pytest.mark.full
+@pytest.mark.xdist_group("notebooks")
 def test_the_links_between_pages_work_and_every_page_has_the_same_nav(crawl):
     pages = crawl["pages"]
     for url, info in pages.items():
