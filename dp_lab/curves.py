@@ -112,6 +112,11 @@ def learning_curve(run: str | os.PathLike, episodes: int = 20, seed: int | None 
             old = {p["step"]: p for p in was.get("points", [])}
     safety.ready(json_out, png_out)
 
+    def save(curve: dict) -> None:   # after every point: where a killed curve resumes from
+        if json_out is not None:
+            safety.write_json(safety.Output(json_out.path, "curve", overwrite=True, reads=[run]),
+                              {**curve, **summarise(curve["points"])})
+
     res = {"run": str(run), "settings": settings, "points": []}
     for step, path in snaps:
         if step in old and old[step].get("snapshot") == path.name:
@@ -131,12 +136,9 @@ def learning_curve(run: str | os.PathLike, episodes: int = 20, seed: int | None 
         lo, hi = point["ci95"]
         log(f"step {step:>7}: {point['successes']}/{point['episodes']} = {point['success_rate']:.0%} "
             f"({lo:.0%}-{hi:.0%}) after {point['train_seconds'] / 60:.1f} min of training")
-        if json_out is not None:   # a resume point after every evaluation
-            safety.write_json(safety.Output(json_out.path, "curve", overwrite=True, reads=[run]),
-                              {**res, **summarise(res["points"])})
+        save(res)
+    save(res)
     res.update(summarise(res["points"]))
-    if json_out is not None:
-        safety.write_json(safety.Output(json_out.path, "curve", overwrite=True, reads=[run]), res)
     if png_out is not None:
         import matplotlib.pyplot as plt
 

@@ -1,10 +1,11 @@
 """A training run's folder: what ``train`` may do with ``--out``, decided before any work.
 
-A run folder holds ``checkpoint.pt`` and ``metrics.jsonl``, its learning curve's ``snapshots/`` if it keeps
-them (:mod:`dp_lab.snapshots`), and a ``.dp_lab.json`` stamp, nothing else of dp_lab's. By default ``train`` resumes the checkpoint there, if its config is the one asked for
-(otherwise it refuses, naming each field that differs). ``--resume`` requires a checkpoint and may
-extend it to more steps; ``--no-resume`` refuses a folder that holds one, unless ``--overwrite``, when
-the new run trains aside and replaces the old one only when it ends. A resumed run first drops the
+A run folder holds ``checkpoint.pt`` and ``metrics.jsonl``, its learning curve's ``snapshots/`` if it
+keeps them (:mod:`dp_lab.snapshots`), and a ``.dp_lab.json`` stamp, nothing else of dp_lab's. By default
+``train`` resumes the checkpoint there, if its config is the one asked for (otherwise it refuses, naming
+each field that differs). ``--resume`` requires a checkpoint and may extend it to more steps;
+``--no-resume`` refuses a folder that holds one, unless ``--overwrite``, when the new run trains aside
+and replaces the old one only when it ends. A resumed run first drops the
 rows a killed run logged past its checkpoint, and its snapshots, so ``metrics.jsonl`` and the curve hold
 each step once.
 """

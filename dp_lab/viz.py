@@ -335,6 +335,10 @@ def plot_learning_curves(curves: dict[str, dict], axes=None):
     axes[0].set(xlabel="training steps", ylabel=f"success ({'/'.join(map(str, sorted(n)))} study episodes)",
                 ylim=(-0.02, 1.02))
     axes[0].set_xscale("log")
+    steps = sorted({p["step"] for c in curves.values() for p in c["points"]})
+    axes[0].minorticks_off()
+    axes[0].set_xticks(steps if len(steps) <= 10 else steps[::-(-len(steps) // 10)])
+    axes[0].set_xticklabels([f"{s:,}" for s in axes[0].get_xticks()], rotation=45, fontsize=7)
     axes[1].set(xlabel="training minutes (wall clock of the run)")
     axes[0].legend(fontsize=7, loc="lower right")
     axes[0].figure.tight_layout()

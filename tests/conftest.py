@@ -1,7 +1,7 @@
 """The tiers (``pytest`` is the quick one, ``pytest --full`` runs both: see tiers.py), and the fixtures
-shared by the tests: one Lift and one Stack env for the whole run, a low-dim buffer of the shipped sample
-demos with absolute actions, each notebook executed once a run, and the system's Chromium driven by
-playwright."""
+shared by the tests, each made once a run: one Lift and one Stack env, the shipped sample as a zarr
+buffer, a low-dim buffer of the sample demos with absolute actions, each notebook executed, and the
+system's Chromium driven by playwright."""
 
 import os
 import sys
@@ -95,6 +95,17 @@ def stack_env():
     env = make_env("Stack")
     yield env
     env.close()
+
+
+@pytest.fixture(scope="session")
+def sample_zarr(tmp_path_factory):
+    """The shipped image sample (data/lift_sample/image.hdf5: 5 Lift demos, two 84 px cameras) as a zarr
+    replay buffer, built once a run for every test that only reads it (a clean clone ships the hdf5)."""
+    from dp_lab.data.robosuite_io import hdf5_to_zarr
+
+    out = tmp_path_factory.mktemp("sample") / "image.zarr"
+    hdf5_to_zarr(ROOT / "data" / "lift_sample" / "image.hdf5", out)
+    return out
 
 
 @pytest.fixture(scope="session")

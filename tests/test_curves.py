@@ -14,7 +14,6 @@ from dp_lab.checkpoint import load_checkpoint, load_policy
 from dp_lab.config import TrainConfig, UnetConfig, get_preset, replace
 from dp_lab.train import train
 
-SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample" / "image.hdf5"
 
 
 def tiny(steps=6, every=2, spacing="log"):
@@ -23,12 +22,9 @@ def tiny(steps=6, every=2, spacing="log"):
                                      checkpoint_every=3, snapshot_every=every, snapshot_spacing=spacing))
 
 
-@pytest.fixture(scope="module")
-def buffer_path(tmp_path_factory):
-    from dp_lab.data.robosuite_io import hdf5_to_zarr
-    d = tmp_path_factory.mktemp("zarr")
-    hdf5_to_zarr(SAMPLE, d / "lift.zarr")
-    return d / "lift.zarr"
+@pytest.fixture
+def buffer_path(sample_zarr):   # the shipped sample as a zarr, built once a run (conftest.py)
+    return sample_zarr
 
 
 @pytest.fixture(scope="module")
@@ -159,3 +155,23 @@ def test_the_command(run, tmp_path):
     empty.mkdir()
     r = subprocess.run([*base, "--run", str(empty)], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "train.snapshot_every=N" in r.stderr
+
+
+def test_the_shipped_curve_backs_what_the_results_page_says():
+    """docs/results.md: the grid's absolute Lift cell, 693 steps there, trained to 4,000 with snapshots."""
+    root = Path(__file__).resolve().parents[1] / "data" / "studies" / "curves"
+    c = curves.read_curve(root / "Lift_unet_absolute_seed0.json")
+    pts = {p["step"]: p for p in c["points"]}
+    assert list(pts) == [125, 250, 500, 1000, 2000, 4000] and c["settings"]["episodes"] == 20
+    assert c["settings"]["seed"] == 2_000_000                                     # study seeds
+    assert [pts[s]["successes"] for s in pts] == [0, 0, 0, 19, 20, 20]            # the table
+    assert c["status"] == "plateaued" and c["plateau"]["step"] == 2000            # "plateaued from step 2,000"
+    assert curves.summarise(c["points"]) == {k: c[k] for k in ("best", "plateau", "status", "first_reaching",
+                                                               "last_step")}
+    ev = json.loads((root / "Lift_unet_absolute_seed0_eval.json").read_text())
+    assert (ev["successes"], ev["episodes"], ev["per_episode"][0]["seed"]) == (50, 50, 1_000_000)
+    assert ev["checkpoint"].endswith("snapshots/step_00004000.pt") and c["best"]["step"] == 4000
+    design = json.loads((root.parent / "design.json").read_text())
+    cell = next(r for r in design["rows"] if r["run"] == "Lift_unet_absolute_seed0")
+    assert (cell["train_steps"], cell["successes"], cell["episodes"]) == (693, 1, 50)   # "693 steps ... 1/50"
+    assert 500 <= cell["train_steps"] < 1000                                        # "on the flat start"

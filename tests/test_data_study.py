@@ -25,16 +25,6 @@ TINY = ["train.num_steps=4", "train.batch_size=16", "train.warmup_steps=1", "tra
 
 
 @pytest.fixture(scope="module")
-def sample_zarr(tmp_path_factory):
-    """The shipped image sample as a replay buffer, built here: a clean clone ships only the hdf5."""
-    from dp_lab.data.robosuite_io import hdf5_to_zarr
-
-    out = tmp_path_factory.mktemp("sample") / "image.zarr"
-    hdf5_to_zarr(SAMPLE / "image.hdf5", out)
-    return out
-
-
-@pytest.fixture(scope="module")
 def buf(sample_zarr):
     return ReplayBuffer.open(sample_zarr)
 

@@ -27,12 +27,9 @@ def tiny(steps=6, **obs):
     return replace(cfg, obs=ObsConfig(**obs)) if obs else cfg
 
 
-@pytest.fixture(scope="module")
-def buffer_path(tmp_path_factory):
-    d = tmp_path_factory.mktemp("zarr")
-    from dp_lab.data.robosuite_io import hdf5_to_zarr
-    hdf5_to_zarr(SAMPLE, d / "lift.zarr")
-    return d / "lift.zarr"
+@pytest.fixture
+def buffer_path(sample_zarr):   # the shipped sample as a zarr, built once a run (conftest.py)
+    return sample_zarr
 
 
 def weights(path):

@@ -2,7 +2,6 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -14,7 +13,6 @@ from dp_lab.diffusion import ConditionalDiffusion
 from dp_lab.nets.transformer import TransformerForDiffusion
 from dp_lab.train import make_optimizer, train
 
-SAMPLE = Path(__file__).resolve().parents[1] / "data" / "lift_sample" / "image.hdf5"
 
 
 def test_the_papers_size_has_the_reference_parameter_count():
@@ -109,12 +107,9 @@ TINY_T = ["model.backbone=transformer", "transformer.n_layer=2", "transformer.n_
           "train.sample_every=3", "train.checkpoint_every=3"]
 
 
-@pytest.fixture(scope="module")
-def buffer_path(tmp_path_factory):
-    from dp_lab.data.robosuite_io import hdf5_to_zarr
-    d = tmp_path_factory.mktemp("zarr")
-    hdf5_to_zarr(SAMPLE, d / "lift.zarr")
-    return d / "lift.zarr"
+@pytest.fixture
+def buffer_path(sample_zarr):   # the shipped sample as a zarr, built once a run (conftest.py)
+    return sample_zarr
 
 
 def test_a_transformer_policy_trains_resumes_exactly_and_exports(buffer_path, tmp_path):
