@@ -173,5 +173,7 @@ def test_the_shipped_curve_backs_what_the_results_page_says():
     assert ev["checkpoint"].endswith("snapshots/step_00004000.pt") and c["best"]["step"] == 4000
     design = json.loads((root.parent / "design.json").read_text())
     cell = next(r for r in design["rows"] if r["run"] == "Lift_unet_absolute_seed0")
-    assert (cell["train_steps"], cell["successes"], cell["episodes"]) == (693, 1, 50)   # "693 steps ... 1/50"
+    assert (cell["train_steps"], cell["successes"], cell["episodes"]) == (693, 2, 50)   # "693 steps ... 2/50"
+    rec = json.loads((root.parents[1] / "checkpoints" / "lift_lowdim_design_absolute.json").read_text())
+    assert (rec["design_run"], rec["train"]["steps"], rec["eval"]["successes"]) == (cell["run"], 693, 1)   # "1/50"
     assert 500 <= cell["train_steps"] < 1000                                        # "on the flat start"
