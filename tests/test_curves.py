@@ -22,15 +22,10 @@ def tiny(steps=6, every=2, spacing="log"):
                                      checkpoint_every=3, snapshot_every=every, snapshot_spacing=spacing))
 
 
-@pytest.fixture
-def buffer_path(sample_zarr):   # the shipped sample as a zarr, built once a run (conftest.py)
-    return sample_zarr
-
-
 @pytest.fixture(scope="module")
-def run(buffer_path, tmp_path_factory):
+def run(sample_zarr, tmp_path_factory):
     out = tmp_path_factory.mktemp("curve") / "run"
-    train(tiny(), buffer_path, out, progress=False)
+    train(tiny(), sample_zarr, out, progress=False)
     return out
 
 
@@ -67,13 +62,13 @@ def test_a_run_keeps_ema_snapshots_at_its_schedule_and_its_last_step(run):
     assert not load_policy(got[0][1]).training
 
 
-def test_a_resumed_run_drops_the_snapshots_a_killed_run_took_past_its_checkpoint(buffer_path, run, tmp_path):
+def test_a_resumed_run_drops_the_snapshots_a_killed_run_took_past_its_checkpoint(sample_zarr, run, tmp_path):
     part = tmp_path / "part"
-    train(tiny(), buffer_path, part, progress=False, stop_at=3)   # checkpoint at 3, snapshot at 2
+    train(tiny(), sample_zarr, part, progress=False, stop_at=3)   # checkpoint at 3, snapshot at 2
     ghost = load_checkpoint(snapshots.list_snapshots(run)[-1][1])   # as if a killed run had reached step 4
     snapshots.save_snapshot(part, {**ghost, "step": 4})
     assert [s for s, _ in snapshots.list_snapshots(part)] == [2, 4]
-    train(tiny(), buffer_path, part, progress=False)
+    train(tiny(), sample_zarr, part, progress=False)
     assert [s for s, _ in snapshots.list_snapshots(part)] == [2, 4, 6]
     for (_, a), (_, b) in zip(snapshots.list_snapshots(run), snapshots.list_snapshots(part)):   # resume is exact
         wa, wb = load_checkpoint(a)["ema"]["model"], load_checkpoint(b)["ema"]["model"]
@@ -81,7 +76,7 @@ def test_a_resumed_run_drops_the_snapshots_a_killed_run_took_past_its_checkpoint
             torch.testing.assert_close(wa[k], wb[k], atol=1e-5, rtol=1e-5, msg=k)
 
 
-def test_a_file_put_among_the_snapshots_keeps_the_run_from_being_replaced(buffer_path, run, tmp_path):
+def test_a_file_put_among_the_snapshots_keeps_the_run_from_being_replaced(sample_zarr, run, tmp_path):
     import shutil
 
     from dp_lab import safety
@@ -89,7 +84,7 @@ def test_a_file_put_among_the_snapshots_keeps_the_run_from_being_replaced(buffer
     shutil.copytree(run, copy)
     (copy / "snapshots" / "notes.txt").write_text("mine")
     with pytest.raises(safety.OutputError, match="notes.txt"):
-        train(tiny(), buffer_path, copy, progress=False, resume=False, overwrite=True)
+        train(tiny(), sample_zarr, copy, progress=False, resume=False, overwrite=True)
     assert (copy / "snapshots" / "notes.txt").read_text() == "mine"
 
 

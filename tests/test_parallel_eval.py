@@ -15,6 +15,13 @@ needs_gl = pytest.mark.skipif(
     reason="rendering switched off (MUJOCO_GL=disable); run with MUJOCO_GL=egl")
 
 
+def test_two_short_episodes_on_two_workers_are_the_serial_runs():
+    """The quick tier's check of the same: two 10-step episodes, no video."""
+    policy = load_policy(shipped("checkpoints", "lift_lowdim.pt"))
+    kwargs = dict(task="Lift", n_episodes=2, seed_start=1_000_030, max_steps=10, progress=False)
+    assert evaluate(policy, workers=2, **kwargs)["per_episode"] == evaluate(policy, **kwargs)["per_episode"]
+
+
 @pytest.mark.full
 @needs_gl
 def test_two_workers_match_the_serial_run_seed_for_seed():

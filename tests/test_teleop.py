@@ -231,6 +231,33 @@ def test_the_teleop_command_serves_the_page_and_stops_on_ctrl_c(tmp_path):
     assert "teleop stopped: 0 demos saved this session" in stdout and not out.exists()
 
 
+def test_the_server_serves_the_page_its_script_and_a_websocket(tmp_path):
+    """The quick tier's share of the command's test above: the same server in this process, no signal."""
+    import json
+    import urllib.error
+    import urllib.request
+
+    from websockets.sync.client import connect
+
+    from dp_lab.teleop.server import TeleopServer
+
+    srv = TeleopServer(port=0, task="Lift", out=tmp_path / "human.hdf5", size=32)
+    try:
+        page = urllib.request.urlopen(srv.url, timeout=10).read().decode()
+        assert "/teleop.js" in page and "WebSocket" in page
+        js = urllib.request.urlopen(srv.url + "teleop.js", timeout=10)
+        assert js.headers["Content-Type"].startswith("text/javascript") and b"export default" in js.read()
+        with pytest.raises(urllib.error.HTTPError, match="404"):
+            urllib.request.urlopen(srv.url + "nope.html", timeout=10)
+        with connect(srv.url.replace("http", "ws") + "ws", open_timeout=10) as ws:
+            ws.send(json.dumps({"type": "hello"}))
+            config = json.loads(ws.recv(timeout=30))
+            assert config["type"] == "config" and config["size"] == 32 and config["help"]
+    finally:
+        srv.close()
+    assert not (tmp_path / "human.hdf5").exists()
+
+
 def test_the_widget_answers_its_front_end(tmp_path):
     from dp_lab.teleop import TeleopWidget
 
