@@ -150,12 +150,15 @@ def test_an_output_of_the_wrong_kind_of_path_is_refused_before_work(tree, capsys
             (["eval", "--checkpoint", ex, "--episodes", "1", "--json", tmp_path / "r.txt"], "written as .json"),
             (["collect", "--n-demos", "1", "--out", tmp_path / "demo.dat"], "written as .hdf5"),
             (["eval", "--checkpoint", tmp_path, "--episodes", "1"], "is a folder, not a checkpoint file"),
-            (["eval", "--checkpoint", tree / "inputs" / "image.hdf5", "--episodes", "1"], "not a torch checkpoint")):
+            (["eval", "--checkpoint", tree / "inputs" / "image.hdf5", "--episodes", "1"], "not a torch checkpoint"),
+            (["eval", "--checkpoint", ex, "--episodes", "1", "--video-episodes", "0", "--video", tmp_path / "v.mp4"],
+             "needs video_episodes > 0")):
         if match is None:   # a folder named like a file
             (tmp_path / "empty.pt").mkdir()
             match = "is a folder, but this output (export) is a file"
         rc, err = run(capsys, *argv)
-        assert rc == 2 and match in err and len(err.strip().splitlines()) == 1, (argv, err)
+        said = [ln for ln in err.strip().splitlines() if not ln.startswith("dp_lab: no display")]   # a notice, once
+        assert rc == 2 and match in err and len(said) == 1, (argv, err)
     assert sorted(os.listdir(tmp_path)) == ["empty", "empty.pt"]
 
 

@@ -243,20 +243,17 @@ WRITERS = {   # every command that writes a file, with its output in {d} (a full
                      "--exclude-next-obs --workers 1",
     "to-zarr": "to-zarr --dataset {sample}/image.hdf5 --out {d}/b.zarr",
     "export": "export --checkpoint {export} --out {d}/e.pt --fp32",
-    "eval": "eval --checkpoint {export} --episodes 1 --max-steps 5 --video-episodes 0 --json {d}/e.json "
-            "--video {d}/e.mp4",
+    "eval": "eval --checkpoint {export} --episodes 1 --max-steps 5 --video-episodes 1 --json {d}/e.json "
+            "--video {d}/e.mp4 --video-size 512",   # 21 KB: more than the 16 KiB disk holds
     "collect": "collect --task Lift --n-demos 1 --max-steps 60 --out {d}/demo.hdf5",
 }
 
 
-@pytest.mark.parametrize("how", [
-    pytest.param("full", marks=pytest.mark.xfail(reason="issue 34, open: on a full disk merge and states-to-obs die "
-                                                 "in h5py (rc 139) and leave their temporary; collect leaves its raw "
-                                                 "folder (measured 2026-12-22)", strict=False)),
-    "read-only"])
+@pytest.mark.parametrize("how", ["full", "read-only"])
 def test_every_writer_on_a_full_or_read_only_disk_is_one_line_and_leaves_nothing(mounts, how):
     """Issue 34: ENOSPC and EROFS on every writer give one line, clean their temporaries, and never crash
-    (merge onto a full disk once died in h5py's clean-up with a segmentation fault, rc 139)."""
+    (merge and states-to-obs onto a full disk died in h5py's clean-up with a segmentation fault, rc 139,
+    and left their temporaries, until every HDF5 write went through ``safety.hdf5_file``)."""
     d = mounts / "target"
     d.mkdir()
     work = mounts / "work"

@@ -173,3 +173,45 @@ def test_a_ctrl_c_that_lands_during_the_commit_is_reported_with_the_commit(tmp_p
     with pytest.raises(KeyboardInterrupt):
         safety.write_json(target, {"x": 1})
     assert out.exists() and safety.committed()[before:] == [out]   # what the CLI's message reads
+
+
+FILL_THEN_FAIL = """
+import resource, signal, sys, numpy as np
+from dp_lab.safety import hdf5_file
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)                  # a write past the limit fails with EFBIG
+resource.setrlimit(resource.RLIMIT_FSIZE, (65536, 65536))     # like a disk that fills at 64 KiB
+n = 0
+try:
+    with hdf5_file(sys.argv[1], "w") as f:
+        for i in range(50):
+            f.room()
+            f.create_dataset(f"d{i}", data=np.random.rand(1000, 4))
+            n += 1
+except OSError as exc:
+    print(exc.errno, n, exc)
+"""
+
+
+def test_hdf5_writes_on_a_failing_disk_end_in_one_oserror_never_a_crash(tmp_path):
+    """Issue 34: HDF5 can't recover from a failed write, and h5py's clean-up then segfaults (h5py #914;
+    merge into a 16 KiB tmpfs exited 139). ``hdf5_file`` never lets HDF5 see the failure."""
+    r = subprocess.run([sys.executable, "-c", FILL_THEN_FAIL, str(tmp_path / "f.h5")], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0 and "Error" not in r.stderr, r          # no segfault, no h5py clean-up error
+    errno_, n, msg = r.stdout.split(" ", 2)
+    assert errno_ == "27" and 0 < int(n) < 3 and str(tmp_path / "f.h5") in msg   # stopped at the first failure
+
+
+def test_hdf5_file_writes_and_appends_like_h5py(tmp_path):
+    p, a, b = tmp_path / "f.h5", np.arange(12.0).reshape(3, 4), np.arange(5, dtype=np.uint8)
+    with safety.hdf5_file(p, "w") as f:
+        f.create_dataset("a", data=a, compression="gzip")
+        f.attrs["x"] = "y"
+    with safety.hdf5_file(p, "a") as f:
+        f.create_dataset("g/b", data=b)
+        assert f.filename == str(p)   # errors that name the file name it
+    with h5py.File(p) as f:
+        assert np.array_equal(f["a"][()], a) and np.array_equal(f["g/b"][()], b) and f.attrs["x"] == "y"
+    with pytest.raises(ValueError, match="mode must be"):
+        with safety.hdf5_file(p, "r"):
+            pass

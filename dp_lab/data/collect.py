@@ -20,7 +20,6 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-import h5py
 import numpy as np
 
 from .. import safety
@@ -91,7 +90,7 @@ def _gather_into(tmp: Path, raw_dir: Path, env_info: dict, seeds, keep, attrs: d
     if keep is not None and len(keep) != len(eps):
         raise ValueError(f"{raw_dir}: {len(eps)} episode folders but {len(keep)} keep flags")
 
-    with h5py.File(tmp, "w") as f:
+    with safety.hdf5_file(tmp, "w") as f:
         grp = f.create_group("data")
         n = 0
         env_name = None
@@ -104,6 +103,7 @@ def _gather_into(tmp: Path, raw_dir: Path, env_info: dict, seeds, keep, attrs: d
                 continue
             env_name = demo["env"]
             n += 1
+            f.room()
             demo["attrs"] = dict(demo_attrs or {})
             if seeds is not None:
                 demo["attrs"]["seed"] = int(seeds[i])
@@ -185,7 +185,8 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
             raw = tmp.parent / "raw"
             # The wrapper reloads the model from its own XML on every reset (that XML is the demo's
             # model_file), records states and actions on every step, and flushes an episode on the next reset.
-            wrapped = _collection_wrapper(env, str(raw), action_noise)
+            with contextlib.redirect_stdout(io.StringIO()):   # its "making new directory" names our temporary
+                wrapped = _collection_wrapper(env, str(raw), action_noise)
             while len(seeds) < n_demos and len(tried) < max_attempts:
                 seed = seed_start + len(tried)
                 tried.append(seed)
@@ -200,7 +201,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                     lengths.append(ep["steps"])
                     bar.update(1)
             wrapped.close()  # flushes the last episode
-            bar.close()
+            bar.close()      # (closed again, harmlessly, below: an error must start on its own line)
             if len(seeds) < n_demos:
                 raise CollectionError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} "
                                       f"attempts; nothing was written to {out.shown}")
@@ -208,6 +209,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                                                            "dp_lab_expert_style": style or "default"},
                          demo_attrs={"source": "scripted", "device": "expert"})
     finally:
+        bar.close()
         env.close()
     path = out.shown
     return {"path": path, "seeds": seeds, "attempts": len(tried), "successes": len(seeds),

@@ -130,7 +130,7 @@ def append_demos(out_path: str | os.PathLike, demos: Sequence[dict], env_name: s
     with out.write() as tmp:
         if path.exists():
             shutil.copyfile(path, tmp)
-        with h5py.File(tmp, "a") as f:
+        with safety.hdf5_file(tmp, "a" if path.exists() else "w") as f:
             if "data" in f:
                 _same_setup(_header(f), (env_name, env_info), "the new demos")
                 grp = f["data"]
@@ -172,7 +172,7 @@ def merge_demos(inputs: Sequence[str | os.PathLike], out_path: str | os.PathLike
     safety.ready(out)
     counts = dict.fromkeys(SOURCES, 0)
     n = 0
-    with out.write() as tmp, h5py.File(tmp, "w") as dst:
+    with out.write() as tmp, safety.hdf5_file(tmp, "w") as dst:
         grp = dst.create_group("data")
         stamp_recording(grp, *headers[0])
         grp.attrs["dp_lab_merged_from"] = json.dumps([str(p) for p in inputs])
@@ -185,6 +185,7 @@ def merge_demos(inputs: Sequence[str | os.PathLike], out_path: str | os.PathLike
                     attrs.setdefault("origin", f"{p}:{k}")
                     counts[attrs["source"]] = counts.get(attrs["source"], 0) + 1
                     n += 1
+                    dst.room()
                     write_demo(grp, n, {"states": g["states"][()], "actions": g["actions"][()],
                                          "model_file": g.attrs["model_file"], "attrs": attrs}, like=g)
     return {"path": out.shown, "demos": n, **counts}

@@ -22,7 +22,6 @@ import re
 from pathlib import Path
 from typing import Iterator, Sequence
 
-import h5py
 import numpy as np
 
 from .. import safety
@@ -169,17 +168,16 @@ def states_to_obs(dataset: str | os.PathLike, output_name: str = "image.hdf5", d
                 yield (k, g.attrs["model_file"], g["states"][()], g["actions"][()], done_mode)
 
         safety.ready(target)
-        with target.write() as tmp, h5py.File(tmp, "w") as dst:
+        with target.write() as tmp, safety.hdf5_file(tmp, "w") as dst:
             data = dst.create_group("data")
             total = 0
-            bar = tqdm(total=n_steps, unit="step",
-                       desc="states-to-obs", disable=not progress)
-            for res in _render_jobs(jobs(), env_args, camera_names, camera_height, camera_width, workers,
-                                    fast_render):
-                n = _write_demo(data, src["data"][res["name"]], res, exclude_next_obs)
-                total += n
-                bar.update(n)
-            bar.close()
+            with tqdm(total=n_steps, unit="step", desc="states-to-obs", disable=not progress) as bar:
+                for res in _render_jobs(jobs(), env_args, camera_names, camera_height, camera_width, workers,
+                                        fast_render):   # (the bar closes however this ends: an error starts a line)
+                    dst.room()   # a full disk stops the rendering at once
+                    n = _write_demo(data, src["data"][res["name"]], res, exclude_next_obs)
+                    total += n
+                    bar.update(n)
             data.attrs["total"] = total
             data.attrs["env_args"] = json.dumps(env_args_out, indent=4)
             if "mask" in src:

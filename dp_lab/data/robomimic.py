@@ -17,7 +17,6 @@ import os
 import shutil
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from .. import safety
@@ -52,7 +51,7 @@ def convert(dataset: str | os.PathLike, val_ratio: float = 0.1, seed: int = 0,
     safety.ready(target)
     with target.write() as tmp:
         shutil.copyfile(dataset, tmp)
-        with h5py.File(tmp, "a") as f:
+        with safety.hdf5_file(tmp, "a") as f:
             data = f["data"]
             if "env_info" in data.attrs:
                 meta = {"type": ROBOSUITE_ENV_TYPE, "env_name": str(data.attrs["env"]),

@@ -8,7 +8,7 @@
     # checked again, then renamed into place atomically: the output is the old one or the new one, whole
 
 The rules, each tested in ``tests/test_safety.py`` (the marks are :mod:`.marks`; temporaries, renames,
-locks and the cleanup are :mod:`.files`):
+locks and the cleanup are :mod:`.files`; HDF5 writes that survive a full disk, :mod:`.hdf5`):
 
 1. **Never replace what dp_lab did not make.** An existing output is replaced only with ``overwrite``
    and only if it carries dp_lab's mark of the same *kind*. The mark lives in the content, never in
@@ -41,12 +41,13 @@ from typing import Iterator
 
 from .files import EXCHANGE as _EXCHANGE, NOREPLACE as _NOREPLACE, OutputError, clean_stale, lock_dir
 from .files import rename as _rename, replace_text, rmtree as _rmtree, signals_held, temp_prefix
+from .hdf5 import hdf5_file
 from .marks import CHECKPOINT_FORMAT, MARK, STAMP, SUFFIXES, checkpoint_kind, foreign as _foreign, mark_of
 from .marks import mp4_args, png_metadata, stamp_dir
 
 __all__ = ["MARK", "STAMP", "SUFFIXES", "CHECKPOINT_FORMAT", "checkpoint_kind", "OutputError", "DryRun", "Output", "as_output", "ready", "mark_of",
            "stamp_dir", "lock_dir", "replace_text", "committed", "png_metadata", "mp4_args", "check_reads",
-           "write_json", "save_figure", "clean_stale"]
+           "write_json", "save_figure", "clean_stale", "hdf5_file"]
 
 _committed: list[Path] = []   # what this process has put in place, for "interrupted: kept ..." messages
 DRY_RUN = False               # set by the CLI's --dry-run: ready() raises DryRun with the plan
@@ -183,8 +184,7 @@ class Output:
             if not (tmp / STAMP).exists():
                 stamp_dir(tmp, self.kind, tree=True)
         elif tmp.suffix.lower() in (".hdf5", ".h5"):
-            import h5py
-            with h5py.File(tmp, "a") as f:
+            with hdf5_file(tmp, "a") as f:
                 f.attrs[MARK] = self.kind
         if mark_of(tmp) != self.kind:
             raise RuntimeError(f"dp_lab bug: {tmp} was written without its {self.kind} mark")

@@ -238,6 +238,8 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
         check_count("max_steps", max_steps, 1, 100_000)
     video_size = VIDEO_SIZE if video_size is None else video_size
     check_count("video_size", video_size, 16, 1024)
+    if video and video_episodes == 0:   # found only after every episode had run, until checked here
+        raise ValueError(f"a video ({video}) needs video_episodes > 0 (--video-episodes): it films the first ones")
     vid_out = video_output(video, overwrite, reads=[checkpoint]) if video else None
     json_out = safety.Output(json_path, "eval", overwrite, reads=[checkpoint]) if json_path else None
     safety.ready(vid_out, json_out)

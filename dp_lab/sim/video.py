@@ -7,10 +7,12 @@ binary that ships with ``imageio-ffmpeg``, so no system ffmpeg is needed.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import itertools
 import os
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -139,7 +141,7 @@ def write_mp4(path, frames: Iterable[np.ndarray], fps: int = 20, overwrite: bool
     shape = first.shape
     h, w = shape[:2]
     pad = ((0, h % 2), (0, w % 2), (0, 0))
-    with out.write() as tmp:
+    with out.write() as tmp, _disk_errors(tmp):
         with media.VideoWriter(tmp, shape=(h + h % 2, w + w % 2), fps=fps,
                                ffmpeg_args=safety.mp4_args("video")) as writer:
             for i, f in enumerate(itertools.chain([first], it)):
@@ -149,6 +151,19 @@ def write_mp4(path, frames: Iterable[np.ndarray], fps: int = 20, overwrite: bool
                                      f"{shape} like frame 0.")
                 writer.add_image(np.pad(f, pad) if h % 2 or w % 2 else f)
     return out.shown
+
+
+@contextlib.contextmanager
+def _disk_errors(tmp: Path) -> Iterator[None]:
+    """ffmpeg's failure to write (mediapy raises it as a RuntimeError with ffmpeg's text) as the OSError
+    it is, so a full disk reads as one: "No space left on device", not a traceback."""
+    try:
+        yield
+    except RuntimeError as exc:
+        for code in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO):
+            if os.strerror(code) in str(exc):
+                raise OSError(code, os.strerror(code), str(tmp)) from None
+        raise
 
 
 def read_mp4(path: str | os.PathLike) -> np.ndarray:
