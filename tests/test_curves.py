@@ -112,6 +112,14 @@ def test_the_summary_reads_best_plateau_and_first_steps_off_the_points():
         curves.summarise([])
 
 
+def test_a_curve_read_at_a_budget_is_the_snapshot_a_run_stopped_then_would_have():
+    c = {"points": [point(1000, 14), point(250, 2), point(500, 9)]}      # 25, 50, 100 s of training
+    assert curves.at_minutes(c, 0.3) is None                            # 18 s: no snapshot yet
+    assert curves.at_minutes(c, 50 / 60)["step"] == 500                 # exactly at a snapshot: that one
+    assert curves.at_minutes(c, 1.5)["step"] == 500                     # 90 s: the 1000-step one is still ahead
+    assert curves.at_minutes(c, 60)["step"] == 1000                     # past the run's end: its last point
+
+
 def test_the_curve_evaluates_each_snapshot_once_on_the_study_seeds_and_resumes(run, tmp_path, monkeypatch):
     import dp_lab.sim.evaluate as evaluate
 
@@ -263,3 +271,17 @@ def test_the_results_page_reads_the_absolute_stack_curve_and_its_evaluation():
     design = json.loads((root / "data" / "studies" / "design.json").read_text())
     row = next(r for r in design["rows"] if r["run"] == "Stack_unet_absolute_seed0")
     assert (row["train_steps"], row["successes"]) == (1476, 13)                    # "1,476 steps and 13/50 there"
+
+
+def test_the_goal_error_of_every_snapshot_is_in_cm_and_in_the_networks_units(run, sample_zarr):
+    from dp_lab.studies.measures import goal_error_cm, goal_error_over_training
+    rows = goal_error_over_training(run, sample_zarr, windows=8)
+    assert [r["step"] for r in rows] == [s for s, _ in snapshots.list_snapshots(run)]
+    last = rows[-1]
+    path = snapshots.list_snapshots(run)[-1][1]
+    assert last["goal_error_cm"] == pytest.approx(goal_error_cm(path, sample_zarr, windows=8))   # seeded: the same
+    scale = load_policy(path).normalizers["action"].scale[:3]
+    assert last["cm_per_unit"] == pytest.approx([5.0 / float(s) for s in scale])   # delta: 5 cm an action unit
+    assert last["error_units"] == pytest.approx(last["goal_error_cm"] * 3 / sum(last["cm_per_unit"]))
+    with pytest.raises(ValueError, match="no snapshots"):
+        goal_error_over_training(run / "snapshots", sample_zarr)

@@ -167,3 +167,21 @@ def test_notebook_07_calls_its_t_a_choice_within_noise():
     for name in ("square_lowdim", "square_lowdim_mh"):
         rec = json.loads((CKPTS / f"{name}.json").read_text())
         assert rec["eval"]["n_action_steps"] == 4                                   # "run T_a = 4"
+
+
+def test_notebook_07_labels_the_image_policies_under_trained_with_their_epochs():
+    """Issue 29: the image policies' numbers come with their epochs wherever they appear; the ph/mh
+    gap is called two recipes, with both step counts and epochs."""
+    ep = {n: round(json.loads((CKPTS / f"{n}.json").read_text())["train"]["final_metrics"]["epoch"])
+          for n in ("can_image", "square_image", "can_lowdim", "square_lowdim", "square_lowdim_mh")}
+    steps = {n: json.loads((CKPTS / f"{n}.json").read_text())["train"]["steps"] for n in ("square_lowdim", "square_lowdim_mh")}
+    nb = json.loads((CKPTS.parents[1] / "notebooks" / "07_benchmark.ipynb").read_text())
+    text = " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
+    for said in (f"**under-trained**: {ep['can_image']} epochs of Can's demos and {ep['square_image']} of Square's, "
+                 f"against the low-dim policies' {ep['can_lowdim']} and {ep['square_lowdim']}",
+                 f"**under-trained** ({ep['can_image']} and {ep['square_image']} epochs, against "
+                 f"{ep['can_lowdim']} and {ep['square_lowdim']} for the state policies)",
+                 f"{steps['square_lowdim_mh']:,} steps on 300 demos against {steps['square_lowdim']:,} on 200 "
+                 f"({ep['square_lowdim_mh']} and {ep['square_lowdim']} epochs)"):
+        assert said in text, said
+    assert "cost the course's Square policy 28 points" not in text

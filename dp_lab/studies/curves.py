@@ -16,6 +16,9 @@ Each point carries its Wilson interval. From the points, :func:`summarise` says
   just arrived) and the run was too short to say;
 * ``first_reaching``: the first step (and seconds) at which success reached 0.5, 0.8 and 0.9.
 
+:func:`at_minutes` reads a curve at a budget: the snapshot a run stopped after that many minutes
+would have kept. Comparing recipes at equal minutes is comparing curves there.
+
 It resumes: the points already in ``--json`` (same episodes, seed and settings) are kept and only the
 snapshots that have none are evaluated; the JSON is written again after each point.
 """
@@ -28,7 +31,7 @@ from pathlib import Path
 from .. import safety
 from ..training.snapshots import list_snapshots
 
-__all__ = ["learning_curve", "summarise", "read_curve", "plot_learning_curves", "LEVELS"]
+__all__ = ["learning_curve", "summarise", "read_curve", "at_minutes", "plot_learning_curves", "LEVELS"]
 
 LEVELS = (0.5, 0.8, 0.9)   # the success rates first_reaching reports
 
@@ -69,6 +72,15 @@ def summarise(points: list[dict], levels=LEVELS) -> dict:
     brief = lambda p: None if p is None else {k: p[k] for k in ("step", "train_seconds", "success_rate", "ci95")}
     return {"best": brief(best), "plateau": brief(plateau), "status": status, "first_reaching": first,
             "last_step": pts[-1]["step"]}
+
+
+def at_minutes(curve: dict, minutes: float) -> dict | None:
+    """The last point of ``curve`` taken within ``minutes`` of training (None if none was): what a run
+    stopped at that budget would have. A curve whose last point came sooner ran out of steps first;
+    its last point is returned, as the run it had then is the run it has."""
+    pts = sorted(curve["points"], key=lambda p: p["step"])
+    within = [p for p in pts if p["train_seconds"] <= 60 * minutes]
+    return within[-1] if within else None
 
 
 def learning_curve(run: str | os.PathLike, episodes: int = 20, seed: int | None = None, workers: int = 1,

@@ -1,6 +1,7 @@
 """What a trained policy is measured by beside its success: how far its planned goals are from the
-demos' (:func:`goal_error_cm`), and how long it takes to plan a chunk (:func:`latency_ms`). The design
-study (:mod:`dp_lab.studies.design_grid`, notebook 06) reports both for every run.
+demos' (:func:`goal_error_cm`, and :func:`goal_error_over_training` for each snapshot of a run), and how
+long it takes to plan a chunk (:func:`latency_ms`). The design study (:mod:`dp_lab.studies.design_grid`,
+notebook 06) reports both for every run.
 """
 
 from __future__ import annotations
@@ -8,7 +9,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-__all__ = ["goal_error_cm", "latency_ms"]
+__all__ = ["goal_error_cm", "goal_error_over_training", "latency_ms"]
 
 
 def goal_error_cm(checkpoint: Path, zarr_path: Path, windows: int = 256) -> float:
@@ -39,6 +40,29 @@ def goal_error_cm(checkpoint: Path, zarr_path: Path, windows: int = 256) -> floa
     err = (out["action"][..., :3] - want).norm(dim=-1)
     scale = 1.0 if cfg.data.action_space == "absolute" else 0.05   # m per unit of action
     return float(100 * scale * err.mean())
+
+
+def goal_error_over_training(run: str | Path, zarr_path: Path, windows: int = 256) -> list[dict]:
+    """:func:`goal_error_cm` of each snapshot of training run ``run``, with what one unit of the
+    network's normalised action is in cm on each position axis (``cm_per_unit``: the min-max
+    normaliser maps the demos' range onto [-1, 1], so an absolute action spends its unit on where the
+    hand is, a delta action on the step's 5 cm scale), and the error in those units
+    (``error_units``: the cm error over the axes' mean cm per unit). Does a short run's imprecision
+    close with training, and is it the network or the units?"""
+    from ..policy.checkpoint import load_policy
+    from ..training.snapshots import list_snapshots
+
+    rows = []
+    for step, path in list_snapshots(Path(run)):
+        policy = load_policy(path)
+        m = 1.0 if policy.cfg.data.action_space == "absolute" else 0.05   # m per unit of action
+        cm_per_unit = [float(100 * m / s) for s in policy.normalizers["action"].scale[:3]]
+        err = goal_error_cm(path, zarr_path, windows)
+        rows.append({"step": step, "goal_error_cm": err, "cm_per_unit": cm_per_unit,
+                     "error_units": err / (sum(cm_per_unit) / 3)})
+    if not rows:
+        raise ValueError(f"{run} holds no snapshots: train it with --set train.snapshot_every=N")
+    return rows
 
 
 def latency_ms(checkpoint: Path, calls: int = 30) -> float:
