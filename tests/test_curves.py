@@ -206,34 +206,43 @@ def test_the_readme_row_of_the_converged_absolute_cell_is_the_shipped_curve_and_
     assert said in " ".join((root / "README.md").read_text().split())
 
 
-def test_notebook_06_reads_the_lift_curves_as_they_are():
-    """Notebook 06's 'The same Lift cells, trained on': each figure it states, from the shipped curves."""
-    root = Path(__file__).resolve().parents[1]
-    c = {s: {p["step"]: p for p in curves.read_curve(root / "data" / "studies" / "curves" /
-                                                       f"Lift_unet_{s}_seed0.json")["points"]}
-         for s in ("delta", "absolute")}
-    pct = lambda p: f"({p['ci95'][0]:.0%}–{p['ci95'][1]:.0%})".replace("%–", "–")
-    delta, absolute = c["delta"], c["absolute"]
-    assert (delta[500]["successes"], absolute[500]["successes"]) == (11, 0)
-    assert absolute[500]["ci95"][1] < delta[500]["ci95"][0]                       # "the intervals are apart"
-    assert round(delta[500]["train_seconds"] / 60, 1) == 1.7
-    d, a = delta[1000], absolute[1000]
-    assert (d["successes"], a["successes"]) == (20, 19) and a["ci95"][1] >= d["ci95"][0]   # "within noise"
-    assert all(c[s][k]["successes"] == 20 for s in c for k in (2000,))               # "from 2,000 both lift all 20"
-    ev = json.loads((root / "data" / "studies" / "curves" / "Lift_unet_absolute_seed0_eval.json").read_text())
-    rises = {s: min(k for k, p in c[s].items() if p["success_rate"] >= 0.5) for s in c}
-    assert rises == {"delta": 500, "absolute": 1000}                                 # "about twice the steps later"
-    design = json.loads((root / "data" / "studies" / "design.json").read_text())
-    cell = next(x for x in design["cells"] if (x["task"], x["backbone"], x["action_space"]) == ("Lift", "unet", "absolute"))
-    assert f"{cell['success_rate']:.0%}" == "2%" and cell["train_steps"] == 693       # "the grid's 693-step cell ... 2%"
-    nb = json.loads((root / "notebooks" / "06_design_choices.ipynb").read_text())
-    text = " ".join(" ".join("".join(cell["source"]) for cell in nb["cells"] if cell["cell_type"] == "markdown").split())
-    stack = json.loads((root / "data" / "studies" / "curves" / "Stack_unet_absolute_seed0_eval.json").read_text())
-    for said in (f"**{stack['successes']}/{stack['episodes']}** of the evaluation episodes {pct(stack)}",
-                 "against the shipped delta policy's 49/50 (90–100%)", "within noise",
-                 f"it lifts 11 of the 20 {pct(delta[500])}", f"the absolute one none {pct(absolute[500])}",
-                 "(20/20 and 19/20)", f"**{ev['successes']}/{ev['episodes']}** of the evaluation episodes "
-                 f"{pct(ev)}", "lifted it in 2%"):
+def test_notebook_06_opens_with_the_four_lift_curves_as_they_are():
+    """Notebook 06's opening, "four Lift cells on one clock": each figure it states, from the shipped
+    curves and evaluations; "apart" and "within noise" from the Wilson intervals."""
+    root = Path(__file__).resolve().parents[1] / "data" / "studies" / "curves"
+    cells = [(b, s) for b in ("unet", "transformer") for s in ("delta", "absolute")]
+    c = {k: curves.read_curve(root / f"Lift_{k[0]}_{k[1]}_seed0.json") for k in cells}
+    at = {(k, m): curves.at_minutes(c[k], m) for k in cells for m in (2, 4, 8, 16)}
+    n = lambda k, m: at[(k, m)]["successes"]
+    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
+    ud, ua, td, ta = cells
+    assert n(ud, 2) == 11 and all(n(k, 2) <= 1 for k in (ua, td, ta))                # "only the delta U-Net lifts at all"
+    assert all(apart(at[(ud, 2)], at[(k, 2)]) for k in (ua, td, ta))
+    assert {n(ud, 4), n(ua, 4)} == {19, 20} and n(td, 4) == n(ta, 4) == 2             # "19 or 20 ... 2 each"
+    assert n(ud, 8) == n(ua, 8) == 20 and (n(td, 8), n(ta, 8)) == (7, 13)
+    assert all(apart(at[(u, 8)], at[(t, 8)]) for u in (ud, ua) for t in (td, ta))     # "still apart"
+    assert sorted(n(k, 16) for k in cells)[0] == 17 and max(n(k, 16) for k in cells) == 20
+    assert not any(apart(at[(a, 16)], at[(b, 16)]) for a in cells for b in cells)     # "within noise"
+    assert not apart(at[(td, 8)], at[(ta, 8)]) and n(ta, 2) <= n(td, 2) + 1           # DP-T absolute "never behind"
+    assert all(n(ta, m) >= n(td, m) - 1 for m in (2, 4, 8, 16))
+    assert all(c[k]["status"] == "plateaued" and c[k]["plateau"]["step"] in (1000, 2000) for k in cells)
+    for k in cells:                                                                   # "50/50 ... (93–100%)"
+        ev = json.loads((root / f"Lift_{k[0]}_{k[1]}_seed0_eval.json").read_text())
+        assert (ev["successes"], ev["episodes"], f"{ev['ci95'][0]:.0%}") == (50, 50, "93%")
+        assert ev["checkpoint"].endswith(f"step_{c[k]['best']['step']:08d}.pt")       # the curve's pick
+    to90 = {k: round(c[k]["first_reaching"]["0.9"]["train_seconds"] / 60, 1) for k in cells}
+    assert to90 == {ud: 3.4, ua: 3.8, ta: 8.7, td: 18.1}
+    t_per_step = max(p["train_seconds"] for p in c[ta]["points"]) / c[ta]["last_step"]
+    u_per_step = max(p["train_seconds"] for p in c[ua]["points"]) / c[ua]["last_step"]
+    assert 2.2 < t_per_step / u_per_step < 2.6                                       # "about 2.4 times the U-Net's"
+    nb = json.loads((root.parents[2] / "notebooks" / "06_design_choices.ipynb").read_text())
+    text = " ".join(" ".join("".join(x["source"]) for x in nb["cells"] if x["cell_type"] == "markdown").split())
+    for said in ("After 2 minutes only the delta U-Net lifts at all (11/20, 34–74%)",
+                 "both U-Nets lift 19 or 20 of the 20 while the transformers lift 2 each",
+                 "the U-Nets' 20/20 (84–100%) is still apart from the transformers' 7/20 and 13/20",
+                 "By 16 minutes the four are within noise (17/20 to 20/20)",
+                 "(13/20 against 7/20 at 8 minutes, within noise)", "**50/50** of the evaluation episodes (93–100%)",
+                 "3.4 minutes (delta U-Net), 3.8 (absolute U-Net), 8.7 (absolute DP-T) and 18.1 (delta DP-T)"):
         assert said in text, said
 
 

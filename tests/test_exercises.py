@@ -68,3 +68,16 @@ def test_check_passes_inside_the_range_and_fails_outside(capsys):
             exercises.Exercise("99.2", "backwards", 1.0, 0.0)
     finally:
         del exercises.EXERCISES["99.1"]
+
+
+def test_every_range_discriminates_a_wrong_prediction_from_the_outcome():
+    """Issue 29: a range that holds the misconception's prediction can't tell a learner they were wrong.
+    Each exercise names what that learner would predict (``wrong``), and the table refuses a range that
+    holds it."""
+    missing = [e.id for e in exercises.EXERCISES.values() if not e.wrong]
+    assert missing == [], f"exercises without a wrong prediction named: {missing}"
+    with pytest.raises(ValueError, match=r"wrong prediction\(s\) \[10\] lie inside"):
+        exercises.Exercise("99.3", "one DDIM step, speed-up", 4, 12, "x", wrong=(10,))
+    # the flagged ones (issue 29), against the predictions the issue named
+    assert exercises.EXERCISES["04.2"].hi < 10     # Q6: "why is one step not ten times faster"
+    assert exercises.EXERCISES["01.3"].lo > 59     # a fair coin per run: the majority of 20 tosses, ~59%
