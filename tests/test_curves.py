@@ -294,3 +294,110 @@ def test_the_goal_error_of_every_snapshot_is_in_cm_and_in_the_networks_units(run
     assert last["error_units"] == pytest.approx(last["goal_error_cm"] * 3 / sum(last["cm_per_unit"]))
     with pytest.raises(ValueError, match="no snapshots"):
         goal_error_over_training(run / "snapshots", sample_zarr)
+
+
+def test_the_results_page_table_of_the_four_lift_cells_is_the_shipped_json():
+    root = Path(__file__).resolve().parents[1]
+    page = (root / "docs" / "results.md").read_text()
+    pct = lambda p: f"({p['ci95'][0]:.0%}-{p['ci95'][1]:.0%})".replace("%-", "-")
+    names = {"unet": "U-Net", "transformer": "DP-T"}
+    shown_ci = {("unet", "delta", 2), ("unet", "absolute", 2), ("transformer", "delta", 8),
+                ("transformer", "delta", 16), ("transformer", "absolute", 8)}   # the cells whose interval the row gives
+    for b in ("unet", "transformer"):
+        for s in ("delta", "absolute"):
+            c = curves.read_curve(root / "data" / "studies" / "curves" / f"Lift_{b}_{s}_seed0.json")
+            ev = json.loads((root / "data" / "studies" / "curves" / f"Lift_{b}_{s}_seed0_eval.json").read_text())
+            cells = []
+            for m in (2, 4, 8, 16):
+                p = curves.at_minutes(c, m)
+                cells.append(f"{p['successes']}/{p['episodes']}" + (f" {pct(p)}" if (b, s, m) in shown_ci else ""))
+            first = c["first_reaching"]["0.9"]
+            row = (f"| {names[b]}, {s} | " + " | ".join(cells) + f" | {ev['successes']}/{ev['episodes']} {pct(ev)}, "
+                   f"step {c['best']['step']:,} | {first['train_seconds'] / 60:.1f} min ({first['step']:,} steps) |")
+            assert row in page, row
+    dpt = curves.read_curve(root / "data" / "studies" / "curves" / "Lift_transformer_delta_seed0.json")
+    cells = " | ".join(f"{p['successes']}/{p['episodes']} {pct(p)}" for p in dpt["points"])
+    assert f"| DP-T delta: study episodes | {cells} |" in page
+
+
+def _nb06_text(root):
+    nb = json.loads((root / "notebooks" / "06_design_choices.ipynb").read_text())
+    return " ".join(" ".join("".join(x["source"]) for x in nb["cells"] if x["cell_type"] == "markdown").split())
+
+
+def test_notebook_06_reads_stack_the_goal_errors_and_its_live_cell_as_they_are():
+    root = Path(__file__).resolve().parents[1]
+    cur = root / "data" / "studies" / "curves"
+    text = _nb06_text(root)
+    pct = lambda p: f"({p['ci95'][0]:.0%}–{p['ci95'][1]:.0%})".replace("%–", "–")
+    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
+    # Stack: "at 1,000 steps ... 13 of the 20 (43–82%), the absolute one 1 (1–24%), intervals apart"
+    st = {s: {p["step"]: p for p in curves.read_curve(cur / f"Stack_unet_{s}_seed0.json")["points"]} for s in ("delta", "absolute")}
+    d, a = st["delta"][1000], st["absolute"][1000]
+    assert (d["successes"], a["successes"]) == (13, 1) and apart(d, a)
+    assert [round(x["train_seconds"] / 60, 1) for x in (d, a)] == [4.4, 4.7]
+    assert (st["delta"][2000]["successes"], st["absolute"][2000]["successes"]) == (18, 20)
+    assert not apart(st["delta"][2000], st["absolute"][2000])
+    ev = {s: json.loads((cur / f"Stack_unet_{s}_seed0_eval.json").read_text()) for s in ("delta", "absolute")}
+    assert ev["delta"]["checkpoint"].endswith("step_00004000.pt") and ev["absolute"]["checkpoint"].endswith("step_00002000.pt")
+    assert not apart(ev["delta"], ev["absolute"])                                      # "within noise"
+    for said in (f"stacks 13 of the 20 {pct(d)}, the absolute one 1 {pct(a)}, intervals apart", "(18/20 and 20/20)",
+                 f"**{ev['delta']['successes']}/50** {pct(ev['delta'])}", f"**{ev['absolute']['successes']}/50** {pct(ev['absolute'])}"):
+        assert said in text, said
+    # the goal errors: units, "within 40%", "ahead from 2,000", the falls in cm
+    g = json.loads((cur / "goal_error.json").read_text())["rows"]
+    unit = lambda n: round(sum(g[n][-1]["cm_per_unit"]) / 3, 1)
+    assert (unit("Lift_unet_delta_seed0"), unit("Lift_unet_absolute_seed0"), unit("Stack_unet_absolute_seed0")) == (4.1, 9.5, 12.0)
+    pairs = [(f"{t}_{b}_delta_seed0", f"{t}_{b}_absolute_seed0") for t, b in (("Lift", "unet"), ("Lift", "transformer"), ("Stack", "unet"))]
+    for dn, an in pairs:
+        dd, aa = ({r["step"]: r for r in g[n]} for n in (dn, an))
+        steps = sorted(set(dd) & set(aa))
+        assert all(aa[s]["error_units"] <= 1.4 * dd[s]["error_units"] for s in steps if s <= 1000)   # "at most 40% behind"
+        assert all(aa[s]["error_units"] < dd[s]["error_units"] for s in steps if s >= 2000)
+        assert all(aa[s]["goal_error_cm"] > dd[s]["goal_error_cm"] for s in steps)   # "stays above ... at every snapshot"
+    lu = {r["step"]: r for r in g["Lift_unet_absolute_seed0"]}
+    ld = {r["step"]: r for r in g["Lift_unet_delta_seed0"]}
+    su = {r["step"]: r for r in g["Stack_unet_absolute_seed0"]}
+    assert [round(lu[1000]["error_units"], 2), round(ld[1000]["error_units"], 2)] == [0.38, 0.44]
+    assert round(lu[4000]["error_units"], 2) == round(ld[4000]["error_units"], 2) == 0.20
+    assert [round(lu[125]["goal_error_cm"], 1), round(lu[4000]["goal_error_cm"], 1)] == [14.0, 1.9]
+    assert [round(su[125]["goal_error_cm"], 1), round(su[8000]["goal_error_cm"], 1)] == [16.0, 1.7]
+    for said in ("4.1 cm on Lift", "9.5 cm on Lift, 12.0 on Stack", "at most 40% behind in the first 1,000 steps",
+                 "0.38 units against 0.44; at 4,000: 0.20 against 0.20", "from 14.0 cm at 125 steps to 1.9 at 4,000",
+                 "from 16.0 to 1.7 at 8,000"):
+        assert said in text, said
+    # the live cell: the curve's step 1,000, the run planned for 1,000, the shipped snapshot's record
+    lift = {p["step"]: p for p in curves.read_curve(cur / "Lift_unet_absolute_seed0.json")["points"]}
+    short = json.loads((cur / "Lift_unet_absolute_1000steps_eval.json").read_text())
+    assert short["per_episode"][0]["seed"] == lift[1000]["per_episode"][0]["seed"] == 2_000_000   # the same episodes
+    assert (short["successes"], lift[1000]["successes"]) == (9, 19) and apart(short, lift[1000])
+    rec = json.loads((root / "data" / "checkpoints" / "lift_lowdim_absolute_1000.json").read_text())
+    assert rec["train"]["steps"] == 1000 and rec["curve"]["picked_step"] == 1000
+    final = json.loads((cur / "Lift_unet_absolute_seed0_eval.json").read_text())
+    assert apart(rec["eval"], final)                                                  # "not where it ends"
+    for said in (f"lifted 9/20 {pct(short)}, apart from the curve's 19/20 {pct(lift[1000])}",
+                 f"lifts {rec['eval']['successes']}/50 {pct(rec['eval'])}, the same run at 4,000 steps 50/50 {pct(final)}"):
+        assert said in text, said
+
+
+def test_the_results_page_reads_the_delta_stack_curve_and_the_goal_errors():
+    root = Path(__file__).resolve().parents[1]
+    page = (root / "docs" / "results.md").read_text()
+    cur = root / "data" / "studies" / "curves"
+    c = curves.read_curve(cur / "Stack_unet_delta_seed0.json")
+    cells = " | ".join(f"{p['successes']}/{p['episodes']} ({p['ci95'][0]:.0%}-{p['ci95'][1]:.0%})".replace("%-", "-")
+                       for p in c["points"])
+    assert f"| delta: study episodes | {cells} |" in page
+    minutes = " | ".join(f"{p['train_seconds'] / 60:.1f}" for p in c["points"])
+    assert f"| delta: minutes | {minutes} |" in page
+    assert c["status"] == "plateaued" and c["plateau"]["step"] == 2000
+    ev = json.loads((cur / "Stack_unet_delta_seed0_eval.json").read_text())
+    assert f"**{ev['successes']}/50 = {ev['success_rate']:.0%} ({ev['ci95'][0]:.0%}-{ev['ci95'][1]:.0%})".replace("%-", "-") \
+        in page.replace("%-", "-")
+    g = json.loads((cur / "goal_error.json").read_text())["rows"]
+    for n, rows in g.items():
+        by = {r["step"]: r for r in rows}
+        steps = (125, 500, 1000, 2000, 4000)
+        row = (f"| {n} | {sum(by[max(by)]['cm_per_unit']) / 3:.1f} | " + " / ".join(f"{by[s]['goal_error_cm']:.1f}" for s in steps)
+               + " | " + " / ".join(f"{by[s]['error_units']:.2f}" for s in steps) + " |")
+        assert row in page, row

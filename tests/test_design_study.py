@@ -115,7 +115,7 @@ def test_the_shipped_grid_backs_notebook_06_and_the_readme():
         for r in (r for r in res["rows"] if r["task"] == task):
             e = res["goal_error_cm"][r["run"]]
             assert (4 <= e <= 7) if r["action_space"] == "absolute" else (1.5 <= e <= 3), (r["run"], e)
-    # notebook 06's live cells, and their shipped exports (its LOAD_PRETRAINED path)
+    # the grid's two Lift U-Net runs, and their shipped exports
     for space in design_grid.SPACES:
         row = next(r for r in res["rows"] if r["run"] == f"Lift_unet_{space}_seed0")
         rec = json.loads((root / "data" / "checkpoints" / f"lift_lowdim_design_{space}.json").read_text())
