@@ -150,6 +150,9 @@ register(
              wrong=(0,)),                     # a smooth motion has no jumps
     Exercise("06.4", "parameters of the paper's DP-T with 12 layers, in millions", 13, 13.4,
              wrong=(9.0, 13.46)),             # unchanged / 12/8 of the 8-layer 8.97 M, embeddings included
+    Exercise("06.5", "absolute Lift U-Net planned for 1,000 steps: successes on the 20 study episodes", 5, 13,
+             wrong=(19, 0)),                  # as the 4,000-step run's snapshot at 1,000 / nothing learnt
+                                              # (measured 9, 26-66%; the snapshot 19)
 )
 
 register(   # 07_benchmark
