@@ -223,8 +223,9 @@ def test_notebook_06_opens_with_the_four_lift_curves_as_they_are():
     assert all(apart(at[(u, 8)], at[(t, 8)]) for u in (ud, ua) for t in (td, ta))     # "still apart"
     assert sorted(n(k, 16) for k in cells)[0] == 17 and max(n(k, 16) for k in cells) == 20
     assert not any(apart(at[(a, 16)], at[(b, 16)]) for a in cells for b in cells)     # "within noise"
-    assert not apart(at[(td, 8)], at[(ta, 8)]) and n(ta, 2) <= n(td, 2) + 1           # DP-T absolute "never behind"
-    assert all(n(ta, m) >= n(td, m) - 1 for m in (2, 4, 8, 16))
+    assert not apart(at[(td, 8)], at[(ta, 8)])                                         # "within noise"
+    assert all(n(ta, m) >= n(td, m) or not apart(at[(ta, m)], at[(td, m)]) for m in (2, 4, 8, 16))   # "never behind beyond noise"
+    assert all(not apart(at[(ud, m)], at[(ua, m)]) for m in (4, 8, 16))                # absolute trails only at 2 min
     assert all(c[k]["status"] == "plateaued" and c[k]["plateau"]["step"] in (1000, 2000) for k in cells)
     for k in cells:                                                                   # "50/50 ... (93–100%)"
         ev = json.loads((root / f"Lift_{k[0]}_{k[1]}_seed0_eval.json").read_text())
@@ -241,7 +242,7 @@ def test_notebook_06_opens_with_the_four_lift_curves_as_they_are():
                  "both U-Nets lift 19 or 20 of the 20 while the transformers lift 2 each",
                  "the U-Nets' 20/20 (84–100%) is still apart from the transformers' 7/20 and 13/20",
                  "By 16 minutes the four are within noise (17/20 to 20/20)",
-                 "(13/20 against 7/20 at 8 minutes, within noise)", "**50/50** of the evaluation episodes (93–100%)",
+                 "never behind beyond noise (13/20 against 7/20 at 8 minutes, within noise)", "**50/50** of the evaluation episodes (93–100%)",
                  "3.4 minutes (delta U-Net), 3.8 (absolute U-Net), 8.7 (absolute DP-T) and 18.1 (delta DP-T)"):
         assert said in text, said
 

@@ -201,7 +201,6 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                     lengths.append(ep["steps"])
                     bar.update(1)
             wrapped.close()  # flushes the last episode
-            bar.close()      # (closed again, harmlessly, below: an error must start on its own line)
             if len(seeds) < n_demos:
                 raise CollectionError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} "
                                       f"attempts; nothing was written to {out.shown}")
@@ -209,7 +208,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                                                            "dp_lab_expert_style": style or "default"},
                          demo_attrs={"source": "scripted", "device": "expert"})
     finally:
-        bar.close()
+        bar.close()   # however it ends: an error message then starts on its own line
         env.close()
     path = out.shown
     return {"path": path, "seeds": seeds, "attempts": len(tried), "successes": len(seeds),

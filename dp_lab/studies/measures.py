@@ -18,14 +18,23 @@ def goal_error_cm(checkpoint: Path, zarr_path: Path, windows: int = 256) -> floa
     goal|, DDIM-10, seeded. Both kinds of action name a goal in the same units: an absolute action is
     one; a delta action's goal is the hand plus 5 cm a unit (the OSC scale), so its error is 5 cm times
     the delta's. It says how precisely each policy says where to go next, on the data it learnt from."""
+    from ..policy.checkpoint import load_policy
+
+    return _goal_error(load_policy(checkpoint), zarr_path, windows)
+
+
+def _m_per_unit(policy) -> float:
+    """Metres one unit of the env's action moves the goal: 1 for an absolute action, the OSC's 5 cm for a delta."""
+    return 1.0 if policy.cfg.data.action_space == "absolute" else 0.05
+
+
+def _goal_error(policy, zarr_path: Path, windows: int) -> float:
     import numpy as np
     import torch
 
-    from ..policy.checkpoint import load_policy
     from ..data.replay_buffer import ReplayBuffer
     from ..data.sampler import SequenceDataset, SequenceSampler
 
-    policy = load_policy(checkpoint)
     cfg = policy.cfg
     key = cfg.data.action_key
     buf = ReplayBuffer.open(zarr_path)
@@ -38,8 +47,7 @@ def goal_error_cm(checkpoint: Path, zarr_path: Path, windows: int = 256) -> floa
     start = policy.n_obs_steps - 1
     want = batch["action"][:, start:start + policy.n_action_steps, :3]
     err = (out["action"][..., :3] - want).norm(dim=-1)
-    scale = 1.0 if cfg.data.action_space == "absolute" else 0.05   # m per unit of action
-    return float(100 * scale * err.mean())
+    return float(100 * _m_per_unit(policy) * err.mean())
 
 
 def goal_error_over_training(run: str | Path, zarr_path: Path, windows: int = 256) -> list[dict]:
@@ -54,10 +62,9 @@ def goal_error_over_training(run: str | Path, zarr_path: Path, windows: int = 25
 
     rows = []
     for step, path in list_snapshots(Path(run)):
-        policy = load_policy(path)
-        m = 1.0 if policy.cfg.data.action_space == "absolute" else 0.05   # m per unit of action
-        cm_per_unit = [float(100 * m / s) for s in policy.normalizers["action"].scale[:3]]
-        err = goal_error_cm(path, zarr_path, windows)
+        policy = load_policy(path)   # once: the error and the units both read it
+        cm_per_unit = [float(100 * _m_per_unit(policy) / s) for s in policy.normalizers["action"].scale[:3]]
+        err = _goal_error(policy, zarr_path, windows)
         rows.append({"step": step, "goal_error_cm": err, "cm_per_unit": cm_per_unit,
                      "error_units": err / (sum(cm_per_unit) / 3)})
     if not rows:
