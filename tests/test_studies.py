@@ -177,3 +177,23 @@ def test_notebook_04_reads_the_t_a_study_within_its_intervals():
     said = (f"falls from {one[0]:.2f} ({one[1]:.2f}–{one[2]:.2f}) at $T_a = 1$ to {eight[0]:.2f} "
             f"({eight[1]:.2f}–{eight[2]:.2f}) at $T_a = 8$")
     assert said in text and "success does not separate any two settings" in text, said
+
+
+def test_the_regression_baseline_regresses_the_actions_of_its_action_space():
+    from dp_lab.data.dataset import episode_rows, open_replay_buffer, split_ids
+    from dp_lab.studies.regression import spaces_study
+    data = SAMPLE.parents[1] / "lift_lowdim" / "low_dim.zarr"
+    cfg = replace(get_preset("lift_lowdim"), train=TrainConfig(seed=0))
+    absolute = train_regression(replace(cfg, data=replace(cfg.data, action_space="absolute")), data, steps=200,
+                                progress=False)
+    buf = open_replay_buffer(data)
+    assert absolute.action_dim == buf["action_abs"].shape[1] == 10 and train_regression(
+        cfg, data, steps=2, progress=False).action_dim == buf["action"].shape[1] == 7
+    lo, hi = absolute.normalizers["action"].unnormalize(torch.tensor([[-1.0] * 10, [1.0] * 10])).numpy()
+    rows = episode_rows(buf, ["action_abs"], split_ids(buf, absolute.cfg)[0])["action_abs"]
+    assert np.allclose(lo, rows.min(0), atol=1e-4) and np.allclose(hi, rows.max(0), atol=1e-4)   # fitted on the goals
+    out = spaces_study(["Lift"], ["delta", "absolute"], [0], steps=20, episodes=2, workers=1, max_steps=12,
+                       progress=False, log=lambda *_: None)
+    assert [(c["action_space"], c["episodes"], c["seed_start"]) for c in out["cells"]] == [
+        ("delta", 2, 1_000_000), ("absolute", 2, 1_000_000)]
+    assert all(c["mean_steps"] == 12 and c["successes"] == 0 for c in out["cells"])   # 12 steps lift nothing

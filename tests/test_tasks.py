@@ -137,3 +137,24 @@ def test_collect_refuses_a_style_the_expert_does_not_have(tmp_path):
     with pytest.raises(ValueError, match="style 'mh' is not one of the Lift expert's styles \\(it has none\\)"):
         record_demos("Lift", 1, tmp_path / "d.hdf5", style="mh")
     assert not (tmp_path / "d.hdf5").exists()
+
+
+def test_collect_records_keyboard_like_demos_one_key_at_a_time(tmp_path):
+    """The summer report's demos came from robosuite's keyboard teleop: ``keyboard=True`` records the
+    expert through KeyboardLikeExpert, and the file says so."""
+    import h5py
+
+    from dp_lab.data.collect import record_demos
+    from dp_lab.sim.tasks.keyboard import KEYBOARD_STEPS
+
+    out = record_demos("Lift", 1, tmp_path / "kb.hdf5", max_steps=400, keyboard=True, progress=False)
+    smooth = record_demos("Lift", 1, tmp_path / "smooth.hdf5", progress=False)
+    assert out["seeds"] == smooth["seeds"] == [0] and out["steps"][0] > 2 * smooth["steps"][0]
+    with h5py.File(tmp_path / "kb.hdf5") as f:
+        demo = f["data/demo_1"]
+        assert demo.attrs["device"] == "keyboard-like" and demo.attrs["source"] == "scripted"
+        arm = demo["actions"][:, :6]
+    pressed = np.abs(arm[:, :3]) > 0
+    assert pressed.sum(1).max() == 1 and pressed.any(1).mean() > 0.5   # one translation key at most, and often one
+    assert set(np.round(np.abs(arm[:, :3][pressed]), 6)) == {KEYBOARD_STEPS["pos_step"]}
+    assert not (pressed.any(1) & (arm[:, 5] != 0)).any()   # the yaw key only when no translation key is down

@@ -10,7 +10,8 @@ from .args import SEED, add_command, add_overwrite, number, whole
 def cmd_collect(a: argparse.Namespace) -> int:
     from ..data.collect import record_demos
     r = record_demos(a.task, a.n_demos, a.out, seed_start=a.seed, robot=a.robot, max_steps=a.max_steps,
-                     action_noise=a.action_noise, overwrite=a.overwrite, style=a.style)
+                     action_noise=a.action_noise, overwrite=a.overwrite, style=a.style,
+                     keyboard=a.keyboard)
     print(f"{r['successes']} demos ({r['attempts']} attempts, mean {sum(r['steps']) / len(r['steps']):.0f} steps) "
           f"-> {r['path']}")
     return 0
@@ -79,6 +80,8 @@ def register(sub) -> None:
                    help="step limit per episode (default: per task)")
     c.add_argument("--action-noise", type=number(0, 1), default=0.0,
                    help="std of noise added to executed arm actions; the file keeps the clean labels")
+    c.add_argument("--keyboard", action="store_true", help="record as robosuite's keyboard teleop would (the "
+                   "summer report's demos): one key at a time, fixed steps; give --max-steps room (Lift: 400)")
     c.add_argument("--style", default=None, help="the expert's demo style, where it has styles "
                    "(NutAssemblySquare: ph, one proficient style; mh, a mixture of three operators' qualities)")
     add_overwrite(c)

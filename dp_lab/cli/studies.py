@@ -24,6 +24,12 @@ def cmd_study(a: argparse.Namespace) -> int:
         return _study_film(a)
     if a.which == "design":
         return _study_design(a)
+    if a.which == "converged":
+        return _study_converged(a)
+    if a.which == "regression":
+        return _study_regression(a)
+    if a.which == "report":
+        return _study_report(a)
     if not a.checkpoint:
         raise ValueError(f"study {a.which} needs --checkpoint: the policy it studies")
     if a.which == "modes" and not a.dataset:
@@ -95,19 +101,87 @@ def _study_design(a: argparse.Namespace) -> int:
         f"train {c['train_seconds']} s"))
 
 
+def _study_converged(a: argparse.Namespace) -> int:
+    from .. import safety
+    from ..studies.converged import DATASETS, grid_table, parse_cell, plot_converged, run_cell
+    from ..studies.design_grid import parse_pairs
+    from ..runtime import shipped
+    cells = [parse_cell(name) for name in a.cells]   # a bad name fails here, before any work
+    if cells and a.train_steps is None:
+        raise ValueError("study converged --cells needs --train-steps: how long each cell trains")
+    if cells and a.study_episodes < 1:
+        raise ValueError("study converged --cells needs --study-episodes of at least 1: its curve's episodes")
+    given = parse_pairs(a.data, "--data")
+    datasets = {c["task"]: given.get(c["task"]) or str(shipped(*DATASETS[c["task"]])) for c in cells}
+    for path in datasets.values():
+        if not Path(path).exists():
+            raise FileNotFoundError(f"--data: {path}: no such dataset")
+    json_out = safety.Output(a.json, "study", overwrite=True)   # the study's own summary, redrawn from the cells
+    plot_out = safety.Output(a.plot, "plot", overwrite=True)
+    safety.ready(json_out, plot_out)
+    for name, c in zip(a.cells, cells):
+        run_cell(name, a.train_steps, datasets[c["task"]], work=a.work or "outputs/curves", curves=a.curves,
+                 episodes=a.study_episodes, eval_episodes=a.episodes, workers=a.workers)
+    table = grid_table(a.curves)
+    return _write_study(a, json_out, plot_out, "converged", table, lambda t: plot_converged(t, a.curves),
+                        lambda c: f"{c['cell']:>32}: {_rate(c)} at step {c['picked_step']} ({c['status']})")
+
+
+def _study_regression(a: argparse.Namespace) -> int:
+    from .. import safety
+    from ..studies.converged import grid_table
+    from ..studies.design_grid import parse_pairs
+    from ..studies.converged import DATASETS
+    from ..studies.regression import plot_spaces, spaces_study
+    unknown = [t for t in a.tasks if t not in DATASETS]
+    if unknown:
+        raise ValueError(f"study regression --tasks {' '.join(unknown)}: the grid's tasks are {', '.join(DATASETS)}")
+    datasets = parse_pairs(a.data, "--data")
+    for path in datasets.values():
+        if not Path(path).exists():
+            raise FileNotFoundError(f"--data: {path}: no such dataset")
+    json_out = safety.Output(a.json, "study", a.overwrite, reads=list(datasets.values()))
+    plot_out = safety.Output(a.plot, "plot", a.overwrite, reads=list(datasets.values()))
+    safety.ready(json_out, plot_out)
+    out = spaces_study(a.tasks, a.spaces, a.seeds, steps=a.baseline_steps, episodes=a.episodes, workers=a.workers,
+                       datasets=datasets)
+    recipes = grid_table(a.curves)["recipes"] if Path(a.curves).is_dir() else []
+    return _write_study(a, json_out, plot_out, "regression", out, lambda o: plot_spaces(o, recipes), lambda c: (
+        f"{c['task']:>5} {c['action_space']:>8} seed {c['seed']}: {_rate(c)}, train {c['train_seconds']} s"))
+
+
+def _study_report(a: argparse.Namespace) -> int:
+    from .. import safety
+    from ..studies.report import plot_report, report_study
+    demos = a.demos or [6]
+    if len(demos) != 1:
+        raise ValueError(f"study report --demos {' '.join(map(str, demos))}: the report study takes one count "
+                         "(the report's: 6)")
+    json_out = safety.Output(a.json, "study", a.overwrite)
+    plot_out = safety.Output(a.plot, "plot", a.overwrite)
+    safety.ready(json_out, plot_out)
+    out = report_study(demos[0], seeds=a.seeds, episodes=a.episodes, max_steps=a.max_steps or 400,
+                       work=a.work or "outputs/report")
+    return _write_study(a, json_out, plot_out, "report", out, plot_report, lambda c: (
+        f"{c['source']:>8} demos, {c['budget']:>6} budget, seed {c['train_seed']}: {_rate(c)}, "
+        f"{c['successes_within_200']} within 200 actions"), rows="rows")
+
+
 def _rate(c: dict) -> str:
     return f"{c['successes']}/{c['episodes']} = {c['success_rate']:.0%} (95% CI {c['ci95'][0]:.0%}-{c['ci95'][1]:.0%})"
 
 
-def _write_study(a: argparse.Namespace, json_out, plot_out, name: str, result: dict, plot, line=None) -> int:
-    """Write a study's record (with the command that made it) and its plot; print a line per cell."""
+def _write_study(a: argparse.Namespace, json_out, plot_out, name: str, result: dict, plot, line=None,
+                 rows: str = "cells") -> int:
+    """Write a study's record (with the command that made it) and its plot; print a line per cell
+    (per item of ``result[rows]``)."""
     import shlex
 
     from .. import safety
     out = {"study": name, "command": "python -m dp_lab " + shlex.join(sys.argv[1:]), **result}
     safety.write_json(json_out, out)
     safety.save_figure(plot_out, plot(out), dpi=120, bbox_inches="tight")
-    for c in out.get("cells", []) if line else []:
+    for c in out.get(rows, []) if line else []:
         print(line(c))
     print(f"json: {a.json}\nplot: {a.plot}")
     return 0
@@ -122,7 +196,7 @@ def _study_data(a: argparse.Namespace) -> int:
     json_out = safety.Output(a.json, "study", a.overwrite)
     plot_out = safety.Output(a.plot, "plot", a.overwrite)
     safety.ready(json_out, plot_out)
-    out = data_study(a.config, a.demos, a.noise, a.seeds, episodes=a.episodes, work=a.work or "outputs/data_study",
+    out = data_study(a.config, a.demos or [5, 10, 25, 50, 100], a.noise, a.seeds, episodes=a.episodes, work=a.work or "outputs/data_study",
                      seed_start=a.seed, overrides=a.set or [])
     return _write_study(a, json_out, plot_out, "data", out, lambda o: viz.plot_data_study([o]), lambda c: (
         f"N={c['n_demos']:>3} noise={c['action_noise']:g}: {_rate(c)}, train {c['train_minutes']} min"))
@@ -138,27 +212,34 @@ def register(sub) -> None:
                     "seeds (from 2,000,000), apart from training and evaluation seeds. film: notebook 01's toy with "
                     "FiLM and with the bias alone, for each --seeds (dp_lab.studies.toy_film; DP_LAB_FAST=1 shortens it). "
                     "design: unet and transformer x delta and absolute actions, each cell trained for the same "
-                    "--budget seconds of one core, for each --seeds (dp_lab.studies.design_grid).")
-    c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film", "design"])
+                    "--budget seconds of one core, for each --seeds (dp_lab.studies.design_grid). converged: each "
+                    "--cells trained --train-steps with snapshots, its learning curve on --study-episodes, its pick "
+                    "on --episodes evaluation episodes; cells held in --curves are skipped (dp_lab.studies.converged). "
+                    "regression: the MSE baseline for each --tasks, --spaces and --seeds, trained --baseline-steps "
+                    "and evaluated on --episodes, beside the converged U-Net cells in --curves "
+                    "(dp_lab.studies.regression). report: the summer report's 6 demos recorded by keyboard or by the "
+                    "expert, trained on the report's budget or the course's (dp_lab.studies.report).")
+    c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film", "design", "converged",
+                                          "regression", "report"])
     c.add_argument("--checkpoint", default=None, help="horizon, steps, modes: the policy studied")
     c.add_argument("--episodes", type=whole(1, 100_000), default=20, help="episodes per setting")
     c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the study seeds "
                    "from 2,000,000; data: the "
                    "evaluation seeds, from 1,000,000)")
     c.add_argument("--config", default="lift_lowdim", help="data: the preset trained in every cell")
-    c.add_argument("--demos", type=whole(1, 100_000), nargs="+", default=[5, 10, 25, 50, 100],
-                   help="data: numbers of demos")
+    c.add_argument("--demos", type=whole(1, 100_000), nargs="+", default=None,
+                   help="data: numbers of demos (default 5 10 25 50 100); report: the one count (default 6)")
     c.add_argument("--noise", type=number(0, 1), nargs="+", default=[0.0, 0.2],
                    help="data: DART-style action noise (std in normalised action units) of the recorded demos")
-    c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data: training seeds per cell; film: training seeds")
+    c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data, regression, report: training seeds per cell; film: training seeds")
     c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="data: config overrides for every cell")
-    c.add_argument("--work", default=None, help="data, design: where the demos, buffers and runs go (default "
-                   "outputs/data_study, outputs/design) "
+    c.add_argument("--work", default=None, help="data, design, report, converged: where the demos, buffers and "
+                   "runs go (default outputs/data_study, outputs/design, outputs/report, outputs/curves) "
                    "(a rerun reads back the cells that finished)")
     c.add_argument("--values", type=whole(1, 100_000), nargs="*", default=None,
                    help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
     c.add_argument("--dataset", default=None, help="modes: the dataset the regression baseline trains on")
-    c.add_argument("--tasks", nargs="+", default=["Stack", "Lift"], help="design: the tasks")
+    c.add_argument("--tasks", nargs="+", default=["Stack", "Lift"], help="design, regression: the tasks")
     c.add_argument("--budget", nargs="+", metavar="TASK=SECONDS", default=[],
                    help="design: seconds of one core each cell trains for, per task, e.g. Stack=360 Lift=180")
     c.add_argument("--data", nargs="*", metavar="TASK=ZARR", default=[],
@@ -172,10 +253,16 @@ def register(sub) -> None:
     c.add_argument("--backbones", nargs="+", choices=["unet", "transformer"], default=["unet", "transformer"],
                    help="design: the backbones of the grid")
     c.add_argument("--spaces", nargs="+", choices=["delta", "absolute"], default=["delta", "absolute"],
-                   help="design: the action spaces of the grid")
+                   help="design, regression: the action spaces of the grid")
     c.add_argument("--max-steps", type=whole(1, 100_000), default=None,
-                   help="design: actions per episode (default: the task's, Lift 200, Stack 400)")
-    c.add_argument("--baseline-steps", type=whole(1, 10_000_000), default=3000, help="modes: regression training steps")
+                   help="design, report: actions per episode (default: the task's, Lift 200, Stack 400; report 400)")
+    c.add_argument("--baseline-steps", type=whole(1, 10_000_000), default=3000,
+                   help="modes, regression: regression training steps")
+    c.add_argument("--cells", nargs="*", default=[], metavar="CELL", help="converged: cells to train and measure, "
+                   "e.g. Lift_unet_delta_seed1 (none: summarise the held ones)")
+    c.add_argument("--train-steps", type=whole(1, 100_000_000), default=None, help="converged: steps each cell trains")
+    c.add_argument("--curves", default="data/studies/curves", help="converged: where each cell's curve and "
+                   "evaluation are kept, and read back")
     c.add_argument("--json", required=True)
     c.add_argument("--plot", required=True, help="a .png")
     add_overwrite(c)

@@ -137,10 +137,20 @@ def _collection_wrapper(env, directory: str, action_noise: float):
     return CleanLabelCollection(env, directory) if action_noise > 0 else DataCollectionWrapper(env, directory)
 
 
+def _expert(task: str, robot: str, kwargs: dict, keyboard: bool):
+    """The task's scripted expert for ``robot``; through a keyboard if ``keyboard``."""
+    from ..sim.tasks import make_expert
+    expert = make_expert(task, robot=robot, **kwargs)
+    if keyboard:
+        from ..sim.tasks.keyboard import KEYBOARD_STEPS, KeyboardLikeExpert
+        expert = KeyboardLikeExpert(expert, **KEYBOARD_STEPS)
+    return expert
+
+
 def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_start: int = 0,
                  robot: str = "Panda", max_steps: int | None = None, max_attempts: int | None = None,
                  action_noise: float = 0.0, overwrite: bool = False, progress: bool = True,
-                 style: str | None = None) -> dict:
+                 style: str | None = None, keyboard: bool = False) -> dict:
     """Record ``n_demos`` successful scripted demos of ``task`` into a robosuite ``demo.hdf5``.
 
     Episode ``seed_start + i`` is attempt ``i``; a failed attempt is skipped (robosuite keeps only
@@ -148,12 +158,15 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     action units, arm dims only) perturbs the executed actions while the file keeps the expert's
     clean actions as labels; then ``states`` no longer follow from replaying ``actions``. ``style``
     picks one of the expert's demo styles, for experts that have them (NutAssemblySquare: "ph", "mh").
+    ``keyboard`` records the way robosuite's keyboard teleop does (the summer report's demos): the
+    expert's commands squeezed through a keyboard, one key at a time, fixed steps
+    (:class:`dp_lab.sim.tasks.keyboard.KeyboardLikeExpert` at its ``KEYBOARD_STEPS``); its demos are about
+    four times as long, so give ``max_steps`` room (Lift: 400).
     Returns {"path", "seeds", "attempts", "successes", "steps"}.
     """
     from tqdm.auto import tqdm
 
     from ..sim.envs import make_env
-    from ..sim.tasks import make_expert
     from ..sim.tasks.pick import run_episode
     from ..sim.tasks import get_task
 
@@ -193,7 +206,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                 if action_noise > 0:
                     wrapped.noise_rng = np.random.default_rng([0xD1A7, seed])
                 with contextlib.redirect_stdout(io.StringIO()):  # the wrapper prints a line per episode
-                    ep = run_episode(wrapped, make_expert(task, robot=robot, **expert_kwargs), seed,
+                    ep = run_episode(wrapped, _expert(task, robot, expert_kwargs, keyboard), seed,
                                      max_steps=max_steps)
                 kept.append(bool(ep["success"]))  # solved at the last step, not just at some step
                 if ep["success"]:
@@ -205,8 +218,9 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
                 raise CollectionError(f"only {len(seeds)} of {n_demos} {task} demos succeeded in {len(tried)} "
                                       f"attempts; nothing was written to {out.shown}")
             _gather_into(tmp, raw, info, tried, kept, attrs={"dp_lab_action_noise": float(action_noise),
-                                                           "dp_lab_expert_style": style or "default"},
-                         demo_attrs={"source": "scripted", "device": "expert"})
+                                                           "dp_lab_expert_style": style or "default",
+                                                           "dp_lab_keyboard": bool(keyboard)},
+                         demo_attrs={"source": "scripted", "device": "keyboard-like" if keyboard else "expert"})
     finally:
         bar.close()   # however it ends: an error message then starts on its own line
         env.close()

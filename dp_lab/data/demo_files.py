@@ -13,7 +13,7 @@ Three writers share this module, and all of them write robosuite's own layout (s
 Every demo keeps its ``model_file``, its ``seed`` where it has one, and says where it came from::
 
     data/demo_N   attrs: model_file, seed, source ("human" | "scripted"), device ("keyboard", "gamepad",
-                         "expert"), origin (the file and demo it was merged from, for merged files)
+                         "expert", "keyboard-like"), origin (the file and demo it was merged from, for merged files)
 
 A demo without ``source`` is "scripted" if it has a ``seed`` (older ``collect`` files) and "human"
 otherwise (robosuite's own ``collect_human_demonstrations`` records no seed). Appending and merging never change a file in place: the new file is written beside it and

@@ -1,8 +1,9 @@
 """The course's studies, each a JSON and a plot with the command that made it (``python -m dp_lab study``,
 ``python -m dp_lab curve``): the toy and its FiLM ablation (notebook 01, :mod:`.toy`, :mod:`.toy_film`),
-the MSE-regression baseline (:mod:`.regression`), data scaling (03, :mod:`.data_scaling`), T_a, DDIM
-steps and modes (04, :mod:`.inference`), the design grid and its measures (06, :mod:`.design_grid`,
-:mod:`.measures`), learning curves (:mod:`.curves`), and the plots the notebooks share (:mod:`.viz`).
+the MSE-regression baseline (:mod:`.regression`), data scaling and the report's failure (03,
+:mod:`.data_scaling`, :mod:`.report`), T_a, DDIM steps and modes (04, :mod:`.inference`), the design
+grid, its measures and the grid at convergence (06, :mod:`.design_grid`, :mod:`.measures`,
+:mod:`.converged`), learning curves (:mod:`.curves`), and the plots the notebooks share (:mod:`.viz`).
 
 Owns: every comparison the course states, and the plot it is read from.
 May import: every part below it (training, data, sim, robots, policy, nets, config, core, safety, runtime).

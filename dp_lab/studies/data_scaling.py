@@ -30,17 +30,22 @@ from typing import Sequence
 __all__ = ["prepare_data", "cell_config", "fitting_batch", "data_study", "cell_name", "summarise", "run_cell"]
 
 
+KEYBOARD_MAX_STEPS = 400   # a keyboard-like Lift demo takes about four times the expert's 54 steps
+
+
 def cell_name(config: str, n_demos: int, noise: float, seed: int) -> str:
     return f"{config}_n{n_demos}_noise{noise:g}_seed{seed}"
 
 
 def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str], size: int = 84,
-                 task: str = "Lift", fast: bool = False) -> Path:
+                 task: str = "Lift", fast: bool = False, keyboard: bool = False) -> Path:
     """Record, convert, render and buffer ``n_demos`` demos with ``noise`` under ``work``; the zarr path.
 
     One folder per noise and cameras (``work/noise<σ>/``, ``work/noise<σ>_<camera>..._<size>px/``): the
     demos are the same in both (seeded expert, seeded noise), rendered for each. A finished buffer with at least ``n_demos`` episodes
     and the ``cameras`` is reused; otherwise the folder's files (dp_lab's own) are made again.
+    ``keyboard`` records them as robosuite's keyboard teleop would (``record_demos(keyboard=True)``),
+    in ``work/keyboard_noise<σ>...``.
     """
     from ..data.collect import record_demos
     from ..data.dataset import hdf5_to_zarr
@@ -48,7 +53,8 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
     from ..data.robomimic import convert
     from ..data.replay_buffer import ReplayBuffer
 
-    folder = Path(work) / (f"noise{noise:g}" + "".join(f"_{c}" for c in cameras) + (f"_{size}px" if cameras else ""))
+    folder = Path(work) / (("keyboard_" if keyboard else "") + f"noise{noise:g}" + "".join(f"_{c}" for c in cameras)
+                           + (f"_{size}px" if cameras else ""))
     zarr_path = folder / "buffer.zarr"
     keys = [f"{c}_image" for c in cameras] + ["action_abs"]   # a buffer from before absolute actions is made again
     if zarr_path.exists():
@@ -60,8 +66,9 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
             pass
     folder.mkdir(parents=True, exist_ok=True)
     demo = folder / "demo.hdf5"
-    if not _has_demos(demo, n_demos, noise):   # recording is the slow part: a finished file is kept
-        demo = record_demos(task, n_demos, demo, seed_start=0, action_noise=noise, overwrite=True)["path"]
+    if not _has_demos(demo, n_demos, noise, keyboard):   # recording is the slow part: a finished file is kept
+        demo = record_demos(task, n_demos, demo, seed_start=0, action_noise=noise, overwrite=True, keyboard=keyboard,
+                            max_steps=KEYBOARD_MAX_STEPS if keyboard else None)["path"]
     convert(demo, val_ratio=0.0)
     obs = states_to_obs(demo, "obs.hdf5", camera_names=tuple(cameras), camera_height=size,
                             camera_width=size, exclude_next_obs=True, overwrite=True)
@@ -69,8 +76,9 @@ def prepare_data(work: Path, noise: float, n_demos: int, cameras: Sequence[str],
     return zarr_path
 
 
-def _has_demos(path: Path, n_demos: int, noise: float) -> bool:
-    """Whether ``path`` is a demo file dp_lab recorded with ``noise``, holding at least ``n_demos`` demos."""
+def _has_demos(path: Path, n_demos: int, noise: float, keyboard: bool = False) -> bool:
+    """Whether ``path`` is a demo file dp_lab recorded with ``noise`` (and by keyboard or not), holding at
+    least ``n_demos`` demos."""
     import h5py
 
     from .. import safety
@@ -79,6 +87,7 @@ def _has_demos(path: Path, n_demos: int, noise: float) -> bool:
     try:
         with h5py.File(path, "r") as f:
             return (float(f["data"].attrs.get("dp_lab_action_noise", -1)) == float(noise)
+                    and bool(f["data"].attrs.get("dp_lab_keyboard", False)) == keyboard
                     and sum(k.startswith("demo_") for k in f["data"]) >= n_demos)
     except (OSError, KeyError):
         return False

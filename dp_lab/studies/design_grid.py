@@ -38,8 +38,8 @@ from typing import Sequence
 
 from .measures import goal_error_cm, latency_ms
 
-__all__ = ["PRESETS", "BACKBONES", "SPACES", "parse_pairs", "step_seconds", "design_study", "rerun", "latency_ms",
-           "pick", "plot_design"]
+__all__ = ["PRESETS", "BACKBONES", "SPACES", "parse_pairs", "grid_config", "step_seconds", "design_study", "rerun",
+           "latency_ms", "pick", "plot_design"]
 
 PRESETS = {("Lift", "lowdim", "unet"): "lift_lowdim", ("Lift", "lowdim", "transformer"): "lift_lowdim_transformer",
            ("Stack", "lowdim", "unet"): "stack_lowdim", ("Stack", "lowdim", "transformer"): "stack_lowdim_transformer",
@@ -64,8 +64,10 @@ def parse_pairs(items: Sequence[str], what: str, cast=str) -> dict:
     return out
 
 
-def _cfg(task: str, backbone: str, space: str, seed: int, steps: int | None = None, extra: Sequence[str] = (),
-         obs: str = "lowdim"):
+def grid_config(task: str, backbone: str, space: str, seed: int, steps: int | None = None,
+                extra: Sequence[str] = (), obs: str = "lowdim"):
+    """The grid's recipe for a cell: the (task, obs, backbone) preset with its action space, training
+    seed, ``steps`` (None: the preset's) and ``extra`` overrides."""
     from ..config import get_preset, with_overrides
     sets = [f"data.action_space={space}", f"train.seed={seed}", *extra]
     if steps is not None:
@@ -88,7 +90,7 @@ def step_seconds(task: str, backbone: str, zarr_path: Path, work: Path, extra: S
     seconds = {}
     with torch_threads(1):
         for n in (5, 25):
-            cfg = _cfg(task, backbone, "delta", 0, n, [*extra, "train.val_every=100000000",
+            cfg = grid_config(task, backbone, "delta", 0, n, [*extra, "train.val_every=100000000",
                                                        "train.sample_every=100000000"], obs)
             run = train(cfg, zarr_path, work / "probe" / f"{_key(task, backbone, obs).replace('/', '_')}_{n}",
                         resume=False, overwrite=True, progress=False)
@@ -110,7 +112,7 @@ def _timings(tasks, datasets: dict, work: Path, overrides, obs: str = "lowdim", 
     for t in tasks:
         for b in backbones:
             key = _key(t, b, obs)
-            recipe = _cfg(t, b, "delta", 0, None, overrides, obs).to_dict()
+            recipe = grid_config(t, b, "delta", 0, None, overrides, obs).to_dict()
             entry = known.get(key)
             if not (entry and entry.get("recipe") == recipe and entry.get("dataset") == str(datasets[t])):
                 entry = {"recipe": recipe, "dataset": str(datasets[t]),
@@ -221,7 +223,7 @@ def design_study(tasks: Sequence[str] = ("Stack", "Lift"), budget: dict | None =
             steps = max(1, round(budget[t] / timing[_key(t, b, obs)]))
             for space in spaces:
                 for seed in seeds:
-                    cfg = _cfg(t, b, space, int(seed), steps, overrides, obs)
+                    cfg = grid_config(t, b, space, int(seed), steps, overrides, obs)
                     prefix = t if obs == "lowdim" else f"{t}_{obs}"
                     row = {"run": f"{prefix}_{b}_{space}_seed{seed}", "task": t, "obs": obs, "backbone": b,
                            "action_space": space, "train_seed": int(seed), "config": cfg.name}

@@ -9,6 +9,15 @@ Trained to minimise the mean squared error to the demo's chunk, it predicts the 
 actions the demos took from similar observations. Where demos disagree (turn the hand left or right
 to reach one of a cube's faces) the average is neither, which is what notebook 04's multimodality
 study shows. It satisfies :class:`dp_lab.sim.interface.Policy`, so it runs in the same rollouts.
+
+The paper's first reason for position (absolute) actions is that they are the more multimodal of the two,
+which diffusion copes with and regression does not. :func:`spaces_study` puts that to the test: the
+baseline trained in both action spaces on the converged grid's buffers, evaluated on the same 50
+evaluation episodes as the grid's diffusion cells (notebook 06)::
+
+    python -m dp_lab study regression --tasks Lift Stack --spaces delta absolute --seeds 0 1 \
+        --baseline-steps 4000 --episodes 50 --json data/studies/regression_spaces.json \
+        --plot data/studies/regression_spaces.png
 """
 
 from __future__ import annotations
@@ -23,7 +32,7 @@ from torch import nn
 from ..config import Config
 from ..core.normalize import MinMaxNormalizer
 
-__all__ = ["RegressionPolicy", "train_regression"]
+__all__ = ["RegressionPolicy", "train_regression", "spaces_study"]
 
 
 class RegressionPolicy(nn.Module):
@@ -80,8 +89,11 @@ def train_regression(cfg: Config, dataset: str | os.PathLike, steps: int = 2000,
                      lr: float = 1e-3, seed: int = 0, progress: bool = True) -> RegressionPolicy:
     """Fit a :class:`RegressionPolicy` on ``dataset``'s training episodes (the split ``train`` uses).
 
-    AdamW with a cosine decay, ``steps`` batches of ``batch_size`` windows; a few seconds per thousand
-    steps on a CPU. Returns the policy in eval mode (it is small, so it is not checkpointed).
+    It regresses the actions of ``cfg.data.action_space``, as the diffusion policy of ``cfg`` would
+    (the ``action`` deltas, or the ``action_abs`` goals in rotation 6D, which the rollout turns into
+    the controller's goals). AdamW with a cosine decay, ``steps`` batches of ``batch_size`` windows; a
+    few seconds per thousand steps on a CPU. Returns the policy in eval mode (it is small, so it is not
+    checkpointed).
     """
     from tqdm.auto import tqdm
 
@@ -91,7 +103,8 @@ def train_regression(cfg: Config, dataset: str | os.PathLike, steps: int = 2000,
 
     gen = seed_everything(seed)
     buf = open_replay_buffer(dataset, progress=progress)
-    keys = ["action", *cfg.obs.lowdim_keys]
+    act = cfg.data.action_key   # "action" (deltas) or "action_abs" (absolute goals); the policy calls it "action"
+    keys = [act, *cfg.obs.lowdim_keys]
     missing = [k for k in keys if k not in buf]
     if missing:
         raise ValueError(f"dataset {buf.path} has no {missing}; it has {list(buf.keys)}")
@@ -99,12 +112,13 @@ def train_regression(cfg: Config, dataset: str | os.PathLike, steps: int = 2000,
     hc = cfg.horizon
     sampler = SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps, episode_ids=train_ids, keys=keys,
                               obs_keys=list(cfg.obs.lowdim_keys))
-    shapes = {k: int(buf[k].shape[1]) for k in keys}
+    named = lambda k: "action" if k == act else k
+    shapes = {named(k): int(buf[k].shape[1]) for k in keys}
     policy = RegressionPolicy(cfg, shapes)
     for k, data in episode_rows(buf, keys, train_ids).items():
-        policy.normalizers[k].load_state_dict(MinMaxNormalizer.fit(data).state_dict())
+        policy.normalizers[named(k)].load_state_dict(MinMaxNormalizer.fit(data).state_dict())
     # every window once, in memory: low-dim windows are small
-    all_windows = torch.utils.data.default_collate(list(SequenceDataset(sampler)))
+    all_windows = torch.utils.data.default_collate(list(SequenceDataset(sampler, action_key=act)))
     obs = {k: v.float() for k, v in all_windows["obs"].items()}
     action = all_windows["action"]
     opt = torch.optim.AdamW(policy.parameters(), lr=lr, weight_decay=1e-6)
@@ -122,3 +136,64 @@ def train_regression(cfg: Config, dataset: str | os.PathLike, steps: int = 2000,
     policy.train_seconds = time.perf_counter() - start
     policy.dataset = str(Path(dataset))
     return policy.eval()
+
+
+def spaces_study(tasks=("Lift", "Stack"), spaces=("delta", "absolute"), seeds=(0, 1), steps: int = 4000,
+                 episodes: int = 50, workers: int = 2, datasets: dict | None = None, max_steps: int | None = None,
+                 progress: bool = True, log=print) -> dict:
+    """The regression baseline for each task x action space x training seed: trained ``steps`` on the
+    task's converged-grid buffer (the U-Net preset's horizons and inputs) and evaluated on ``episodes``
+    evaluation episodes. Returns {"cells": [...]}, one row a run, JSON-ready."""
+    from ..config import get_preset, with_overrides
+    from ..runtime import shipped
+    from ..sim.evaluate import evaluate
+    from .converged import DATASETS
+    from .design_grid import PRESETS
+
+    rows = []
+    for task in tasks:
+        data = (datasets or {}).get(task) or shipped(*DATASETS[task])
+        for space in spaces:
+            for seed in seeds:
+                cfg = with_overrides(get_preset(PRESETS[(task, "lowdim", "unet")]),
+                                     [f"data.action_space={space}", f"train.seed={seed}"])
+                policy = train_regression(cfg, data, steps=steps, seed=seed, progress=progress)
+                ev = evaluate(policy, task=task, n_episodes=episodes, workers=workers, max_steps=max_steps,
+                              progress=progress)
+                rows.append({"task": task, "action_space": space, "seed": seed, "steps": steps,
+                             "train_seconds": round(policy.train_seconds, 1), "dataset": str(data),
+                             **{k: ev[k] for k in ("successes", "episodes", "success_rate", "ci95", "mean_steps",
+                                                   "seed_start")},
+                             "failure_phases": ev.get("failure_phases")})
+                log(f"regression {task} {space} seed {seed}: {ev['successes']}/{ev['episodes']}")
+    return {"cells": rows}
+
+
+def plot_spaces(study: dict, recipes: list[dict] = ()):
+    """Success with its Wilson interval for each task and action space: the regression baseline's seeds
+    pooled, beside the converged grid's diffusion U-Net (``recipes`` of :func:`.converged.grid_table`)."""
+    import matplotlib.pyplot as plt
+
+    from ..sim.evaluate import wilson_interval
+
+    tasks = sorted({r["task"] for r in study["cells"]})
+    spaces = [s for s in ("delta", "absolute") if any(r["action_space"] == s for r in study["cells"])]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), sharey=True, squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for j, (label, rows) in enumerate((
+                ("MSE regression", [r for r in study["cells"] if r["task"] == task]),
+                ("diffusion (U-Net)", [r for r in recipes if r["task"] == task and r["backbone"] == "unet"]))):
+            for i, space in enumerate(spaces):
+                got = [r for r in rows if r["action_space"] == space]
+                if not got:
+                    continue
+                k, n = sum(r["successes"] for r in got), sum(r["episodes"] for r in got)
+                lo, hi = wilson_interval(k, n)
+                x = i + (j - 0.5) * 0.36
+                ax.bar(x, k / n, 0.34, color=f"C{j}", label=label if i == 0 else None)
+                ax.errorbar(x, k / n, [[k / n - lo], [hi - k / n]], color="k", capsize=3, lw=1)
+        ax.set_xticks(range(len(spaces)), [f"{s} actions" for s in spaces])
+        ax.set(title=task, ylim=(0, 1.05), ylabel="success, evaluation episodes")
+    axes[0][0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    return fig

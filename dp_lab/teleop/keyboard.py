@@ -15,42 +15,10 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 
-__all__ = ["KeyboardLikeExpert", "key_press_cm", "main"]
+from ..sim.tasks.keyboard import KeyboardLikeExpert
 
-
-class KeyboardLikeExpert:
-    """Wraps a scripted expert; each action keeps one key's worth of motion.
-
-    Per step, the largest of the expert's translation commands becomes one key press of
-    ``pos_step`` (action units; 1 unit moves the OSC goal 0.05 m, and the hand, released, covers about a quarter of it) in its direction, or nothing if it is under
-    half a step; the yaw command likewise becomes ``rot_step`` (1 unit is 0.5 rad) or nothing, and
-    only when no translation key is pressed. The other rotations and the gripper pass through.
-    """
-
-    def __init__(self, expert, pos_step: float = 0.5, rot_step: float = 0.5):
-        if pos_step <= 0 or rot_step <= 0:
-            raise ValueError(f"KeyboardLikeExpert: steps must be > 0, got pos_step={pos_step}, rot_step={rot_step}")
-        self.expert, self.pos_step, self.rot_step = expert, float(pos_step), float(rot_step)
-
-    def __getattr__(self, name):  # phase, done, ... are the expert's
-        return getattr(self.expert, name)
-
-    def reset(self, obs: dict, rng: np.random.Generator) -> None:
-        self.expert.reset(obs, rng)
-
-    def act(self, obs: dict) -> np.ndarray:
-        a = np.array(self.expert.act(obs), dtype=np.float64)
-        out = a.copy()
-        out[:3] = 0.0
-        i = int(np.argmax(np.abs(a[:3])))
-        if abs(a[i]) >= self.pos_step / 2:
-            out[i] = np.sign(a[i]) * self.pos_step
-            out[5] = 0.0
-        else:
-            out[5] = np.sign(a[5]) * self.rot_step if abs(a[5]) >= self.rot_step / 2 else 0.0
-        return out
+__all__ = ["KeyboardLikeExpert", "key_press_cm", "main"]   # KeyboardLikeExpert lives in sim.tasks.keyboard
 
 
 def key_press_cm(env, pos_step: float, axis: int = 0, seed: int = 0) -> float:

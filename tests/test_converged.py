@@ -1,0 +1,105 @@
+"""The design grid at convergence (dp_lab.studies.converged, ``python -m dp_lab study converged``): cells named
+and refused, trained, curved and evaluated once, skipped when held, and the shipped cells read into one table."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dp_lab.studies import converged
+
+ROOT = Path(__file__).resolve().parents[1]
+CURVES = ROOT / "data" / "studies" / "curves"
+TINY = ["unet.down_dims=[16,32]", "unet.diffusion_step_embed_dim=16", "train.batch_size=16", "train.warmup_steps=2",
+        "train.val_every=3", "train.sample_every=3", "train.checkpoint_every=3", "train.snapshot_every=2"]
+
+
+def test_a_cell_is_named_by_task_backbone_action_space_and_seed():
+    assert converged.parse_cell("Stack_transformer_delta_seed0") == {
+        "task": "Stack", "backbone": "transformer", "action_space": "delta", "seed": 0}
+    assert converged.parse_cell("Lift_unet_absolute_seed12")["seed"] == 12
+    for bad in ("Lift_unet_delta", "Can_unet_delta_seed0", "Lift_cnn_delta_seed0", "Lift_unet_delta_seed0.json"):
+        with pytest.raises(ValueError, match="expected <Lift|Stack>"):
+            converged.parse_cell(bad)
+
+
+def test_the_table_reads_every_held_cell_as_its_curve_and_evaluation_say():
+    table = converged.grid_table(CURVES)
+    names = {r["cell"] for r in table["cells"]}
+    held = {p.name[:-len("_eval.json")] for p in CURVES.glob("*_seed*_eval.json")}
+    assert names == held and len(names) >= 6 and "Lift_unet_absolute_1000steps" not in names
+    for r in table["cells"]:
+        ev = json.loads((CURVES / f"{r['cell']}_eval.json").read_text())
+        curve = json.loads((CURVES / f"{r['cell']}.json").read_text())
+        assert (r["successes"], r["episodes"]) == (ev["successes"], ev["episodes"]) and r["episodes"] == 50
+        assert ev["seed_start"] == 1_000_000 and curve["settings"]["seed"] == 2_000_000   # measured apart from chosen
+        assert f"step_{r['picked_step']:08d}.pt" in ev["checkpoint"]
+        assert r["picked_step"] in {p["step"] for p in curve["points"]}
+        for m, point in r["at_minutes"].items():
+            assert point is None or point["minutes"] <= float(m)
+        if r["reaches_0.9"] is not None:
+            assert r["reaches_0.9"]["successes"] >= 0.9 * r["reaches_0.9"]["episodes"]
+    for recipe in table["recipes"]:
+        cells = [r for r in table["cells"] if (r["task"], r["backbone"], r["action_space"]) ==
+                 (recipe["task"], recipe["backbone"], recipe["action_space"])]
+        assert recipe["successes"] == sum(r["successes"] for r in cells)
+        assert recipe["episodes"] == 50 * len(cells) and sorted(recipe["seeds"]) == sorted(r["seed"] for r in cells)
+        assert recipe["ci95"][0] <= recipe["success_rate"] <= recipe["ci95"][1]
+
+
+def test_pooling_adds_the_seeds_episodes_and_says_when_a_seed_disagrees():
+    rows = [{"task": "Lift", "backbone": "unet", "action_space": "delta", "seed": s, "successes": k, "episodes": 50,
+             "ci95": ci} for s, k, ci in ((0, 50, (0.93, 1.0)), (1, 20, (0.28, 0.54)))]
+    (p,) = converged.pool(rows)
+    assert (p["successes"], p["episodes"], p["seeds"]) == (70, 100, [0, 1]) and p["success_rate"] == 0.7
+    assert p["seeds_agree"] is False
+    assert converged.pool(rows[:1])[0]["seeds_agree"] is True
+
+
+def test_a_cell_trains_curves_and_evaluates_once_then_is_skipped(tmp_path, monkeypatch):
+    work, curves = tmp_path / "runs", tmp_path / "curves"
+    lines = []
+    kw = dict(work=work, curves=curves, episodes=1, eval_episodes=2, workers=1, max_steps=5, overrides=TINY,
+              progress=False, log=lines.append)
+    res = converged.run_cell("Lift_unet_delta_seed3", 6, **kw)
+    assert res["skipped"] is False and res["picked_step"] in (2, 4, 6)
+    curve = json.loads((curves / "Lift_unet_delta_seed3.json").read_text())
+    ev = json.loads((curves / "Lift_unet_delta_seed3_eval.json").read_text())
+    assert [p["step"] for p in curve["points"]] == [2, 4, 6] and curve["settings"]["episodes"] == 1
+    assert ev["episodes"] == 2 and ev["seed_start"] == 1_000_000 and ev["max_steps"] == 5
+    assert ev["checkpoint"].endswith(f"step_{res['picked_step']:08d}.pt")
+    assert (curves / "Lift_unet_delta_seed3.png").stat().st_size > 5_000
+    from dp_lab.policy.checkpoint import load_checkpoint
+    cfg = load_checkpoint(work / "Lift_unet_delta_seed3" / "checkpoint.pt")["config"]
+    assert cfg["train"]["seed"] == 3 and cfg["data"]["action_space"] == "delta" and cfg["train"]["num_steps"] == 6
+
+    import dp_lab.training.loop as loop
+    monkeypatch.setattr(loop, "train", lambda *a, **k: pytest.fail("a held cell was trained again"))
+    assert converged.run_cell("Lift_unet_delta_seed3", 6, **kw)["skipped"] is True
+    table = converged.grid_table(curves)
+    assert [r["cell"] for r in table["cells"]] == ["Lift_unet_delta_seed3"]
+    assert table["recipes"][0]["episodes"] == 2
+    assert converged.plot_converged(table, curves).axes
+
+
+def test_the_command_refuses_bad_cells_in_one_line_before_any_work(tmp_path):
+    base = [sys.executable, "-m", "dp_lab", "study", "converged", "--json", str(tmp_path / "c.json"),
+            "--plot", str(tmp_path / "c.png")]
+    for extra, message in ((["--cells", "Lift_mlp_delta_seed0", "--train-steps", "10"], "expected <Lift|Stack>"),
+                           (["--cells", "Lift_unet_delta_seed0"], "needs --train-steps"),
+                           (["--cells", "Stack_unet_delta_seed0", "--train-steps", "9", "--data",
+                             f"Stack={tmp_path / 'none.zarr'}"], "no such dataset")):
+        r = subprocess.run([*base, *extra], capture_output=True, text=True, cwd=tmp_path)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
+    assert not (tmp_path / "c.json").exists() and not (tmp_path / "outputs").exists()
+
+
+def test_the_command_summarises_the_held_cells(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "dp_lab", "study", "converged", "--curves", str(CURVES), "--json",
+                        str(tmp_path / "c.json"), "--plot", str(tmp_path / "c.png")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads((tmp_path / "c.json").read_text())
+    assert out["study"] == "converged" and out["cells"] == converged.grid_table(CURVES)["cells"]
+    assert "Lift_unet_absolute_seed0: 50/50" in r.stdout
