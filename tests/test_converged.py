@@ -103,3 +103,39 @@ def test_the_command_summarises_the_held_cells(tmp_path):
     out = json.loads((tmp_path / "c.json").read_text())
     assert out["study"] == "converged" and out["cells"] == converged.grid_table(CURVES)["cells"]
     assert "Lift_unet_absolute_seed0: 50/50" in r.stdout
+
+
+def _text(path: Path) -> str:
+    if path.suffix == ".ipynb":
+        nb = json.loads(path.read_text())
+        return " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
+    return " ".join(path.read_text().split())
+
+
+def test_notebook_06_and_the_results_page_read_the_transformers_stack_cell_as_it_is():
+    from dp_lab.studies.curves import at_minutes, read_curve
+    pct = lambda p: f"({p['ci95'][0]:.0%}–{p['ci95'][1]:.0%})".replace("%–", "–")
+    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
+    t, u = (read_curve(CURVES / f"Stack_{b}_delta_seed0.json") for b in ("transformer", "unet"))
+    tp, up = ({p["step"]: p for p in c["points"]} for c in (t, u))
+    assert [tp[s]["successes"] for s in (1000, 2000, 4000)] == [3, 10, 20] and t["status"] == "rising"
+    assert [up[s]["successes"] for s in (1000, 2000)] == [13, 18]
+    assert apart(tp[1000], up[1000]) and not apart(tp[2000], up[2000])            # "apart", then "within noise"
+    for m, (k_t, k_u) in ((8, (3, 18)), (16, (10, 19))):                           # "after 8 / 16 minutes"
+        a, b = at_minutes(t, m), at_minutes(u, m)
+        assert (a["successes"], b["successes"]) == (k_t, k_u) and apart(a, b)
+    assert t["last_step"] == 4000 and round(tp[4000]["train_seconds"] / 60, 1) == 31.0
+    ev_t, ev_u = (json.loads((CURVES / f"Stack_{b}_delta_seed0_eval.json").read_text()) for b in ("transformer", "unet"))
+    assert (ev_t["successes"], ev_u["successes"]) == (46, 49) and not apart(ev_t, ev_u)
+    assert ev_t["checkpoint"].endswith("step_00004000.pt")
+    nb = _text(ROOT / "notebooks" / "06_design_choices.ipynb")
+    for said in (f"it stacks 3 of the 20 study episodes {pct(tp[1000])} against the U-Net's 13 {pct(up[1000])}, apart",
+                 f"10 {pct(tp[2000])} against 18 {pct(up[2000])}, within noise",
+                 "after 8 minutes 3/20 against 18/20, after 16 minutes 10/20 against 19/20, apart both times",
+                 f"its pick stacks **46/50** {pct(ev_t)}, within noise of the delta U-Net's **49/50** {pct(ev_u)}"):
+        assert said in nb, said
+    page = _text(ROOT / "docs" / "results.md")
+    for said in ("stacks **46/50 = 92% (81-97%)** of the evaluation episodes (3 failures at the grasp, 1 in transport)",
+                 "| DP-T delta: study episodes | 0/20 | 0/20 | 0/20 | 3/20 (5-36%) | 10/20 (30-70%) | 20/20 (84-100%) |"):
+        assert said in page, said
+    assert ev_t["failure_phases"] == {"grasp": 3, "transport": 1, "place": 0, "release": 0}

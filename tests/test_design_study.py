@@ -120,13 +120,15 @@ def test_the_shipped_grid_backs_notebook_06_and_the_readme():
         row = next(r for r in res["rows"] if r["run"] == f"Lift_unet_{space}_seed0")
         rec = json.loads((root / "data" / "checkpoints" / f"lift_lowdim_design_{space}.json").read_text())
         assert rec["design_run"] == row["run"] and rec["train"]["steps"] == row["train_steps"]
-    rec = json.loads((root / "data" / "checkpoints" / "stack_lowdim_transformer.json").read_text())
-    assert rec["design_run"] == design_grid.pick(res, "Stack", backbone="transformer")["run"]
-    # the absolute Stack export is no longer the grid's under-trained run: it is that cell trained to its plateau
-    rec = json.loads((root / "data" / "checkpoints" / "stack_lowdim_absolute.json").read_text())
-    assert rec["curve"]["json"] == "data/studies/curves/Stack_unet_absolute_seed0.json"
-    curve = json.loads((root / rec["curve"]["json"]).read_text())
-    assert rec["train"]["steps"] == rec["curve"]["picked_step"] == curve["best"]["step"]
+    # the transformer and absolute Stack exports are no longer the grid's under-trained runs: each is a
+    # cell of the grid trained on (the transformer's: the delta cell, to 4,000 steps; the absolute: to its plateau)
+    for name, cell in (("stack_lowdim_transformer", "Stack_transformer_delta_seed0"),
+                       ("stack_lowdim_absolute", "Stack_unet_absolute_seed0")):
+        rec = json.loads((root / "data" / "checkpoints" / f"{name}.json").read_text())
+        assert rec["curve"]["json"] == f"data/studies/curves/{cell}.json"
+        curve = json.loads((root / rec["curve"]["json"]).read_text())
+        assert rec["train"]["steps"] == rec["curve"]["picked_step"] == curve["best"]["step"]
+        assert rec["eval"]["success_rate"] >= 0.9
 
 
 @pytest.mark.full
