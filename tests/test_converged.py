@@ -139,3 +139,48 @@ def test_notebook_06_and_the_results_page_read_the_transformers_stack_cell_as_it
                  "| DP-T delta: study episodes | 0/20 | 0/20 | 0/20 | 3/20 (5-36%) | 10/20 (30-70%) | 20/20 (84-100%) |"):
         assert said in page, said
     assert ev_t["failure_phases"] == {"grasp": 3, "transport": 1, "place": 0, "release": 0}
+
+
+def test_the_regression_baseline_in_both_action_spaces_is_read_as_it_is():
+    """Notebook 06 and the results page: the MSE baseline is not worse with absolute actions (ahead, at the
+    edge of noise on Lift, within noise on Stack), and diffusion's lead is larger in delta space."""
+    from dp_lab.sim.evaluate import wilson_interval
+    reg = json.loads((ROOT / "data" / "studies" / "regression_spaces.json").read_text())
+    assert reg["study"] == "regression" and len(reg["cells"]) == 8
+    assert all(c["episodes"] == 50 and c["seed_start"] == 1_000_000 and c["steps"] == 4000 for c in reg["cells"])
+    pooled = {}
+    for t in ("Lift", "Stack"):
+        for s in ("delta", "absolute"):
+            runs = [c for c in reg["cells"] if (c["task"], c["action_space"]) == (t, s)]
+            assert sorted(c["seed"] for c in runs) == [0, 1]
+            k = sum(c["successes"] for c in runs)
+            pooled[t, s] = {"successes": k, "ci95": wilson_interval(k, 100)}
+    dp = {(t, s): json.loads((CURVES / f"{t}_unet_{s}_seed0_eval.json").read_text())
+          for t in ("Lift", "Stack") for s in ("delta", "absolute")}
+    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
+    assert {k: v["successes"] for k, v in pooled.items()} == {("Lift", "delta"): 88, ("Lift", "absolute"): 98,
+                                                               ("Stack", "delta"): 79, ("Stack", "absolute"): 88}
+    for t in ("Lift", "Stack"):   # ahead with absolute actions, never apart
+        assert pooled[t, "absolute"]["successes"] > pooled[t, "delta"]["successes"]
+        assert not apart(pooled[t, "absolute"], pooled[t, "delta"])
+    lo_abs, hi_delta = pooled["Lift", "absolute"]["ci95"][0], pooled["Lift", "delta"]["ci95"][1]
+    assert f"{lo_abs:.0%}" == f"{hi_delta:.0%}" == "93%"                                  # "touch at 93%"
+    assert apart(dp["Stack", "delta"], pooled["Stack", "delta"])                           # "apart"
+    assert not apart(dp["Stack", "absolute"], pooled["Stack", "absolute"])                 # "within noise"
+    assert not apart(dp["Lift", "delta"], pooled["Lift", "delta"]) and not apart(dp["Lift", "absolute"], pooled["Lift", "absolute"])
+    phases = {}
+    for c in reg["cells"]:
+        if (c["task"], c["action_space"]) == ("Stack", "delta"):
+            for k, v in c["failure_phases"].items():
+                phases[k] = phases.get(k, 0) + v
+    assert phases["place"] == 16 and sum(phases.values()) == 21
+    nb = _text(ROOT / "notebooks" / "06_design_choices.ipynb")
+    for said in ("98/100 against 88/100 on Lift (the intervals touch at 93%: at the edge of noise)",
+                 "88/100 against 79/100 on Stack (within noise)", "on Stack 49/50 against 79/100, apart",
+                 "with absolute actions 46/50 against 88/100, within noise", "16 of the delta regression's 21 Stack failures"):
+        assert said in nb, said
+    page = _text(ROOT / "docs" / "results.md")
+    for said in ("| Lift | delta | 44 + 44 = 88/100 (80-93%) | 50/50 (93-100%) |",
+                 "| Stack | delta | 40 + 39 = 79/100 (70-86%); 16 of its 21 failures at the place | 49/50 (90-100%) |",
+                 "| Stack | absolute | 47 + 41 = 88/100 (80-93%); 9 of 12 at the place | 46/50 (81-97%) |"):
+        assert said in page, said

@@ -55,3 +55,37 @@ def test_the_command_refuses_what_it_cannot_run_in_one_line(tmp_path):
     with pytest.raises(ValueError, match="demo source 'human'"):
         report.report_study(1, sources=("human",), work=tmp_path)
     assert not (tmp_path / "r.json").exists()
+
+
+def test_notebook_03_and_the_shipped_policy_read_the_report_study_as_it_is():
+    """Notebook 03, section 1: the budget explains the report's failure, the demos do not."""
+    import json
+    study = json.loads((ROOT / "data" / "studies" / "report.json").read_text())
+    rows = {(r["source"], r["budget"]): r for r in study["rows"]}
+    assert study["study"] == "report" and study["n_demos"] == 6 and len(rows) == 4
+    assert all(r["episodes"] == 50 and r["seed_start"] == 1_000_000 and r["max_steps"] == 400 for r in rows.values())
+    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
+    for source in ("keyboard", "scripted"):                       # the Colab's budget fails with either demos ...
+        assert rows[source, "report"]["successes"] == 0
+        assert apart(rows[source, "report"], rows[source, "course"])   # ... and the course's does not
+        assert rows[source, "report"]["train_config"]["train"]["lr"] == 1e-4
+    kb, sm = rows["keyboard", "report"], rows["scripted", "report"]
+    assert sum(kb["demo_steps"]) > 3 * sum(sm["demo_steps"]) and kb["train_steps"] > 3 * sm["train_steps"]
+    rec = json.loads((ROOT / "data" / "checkpoints" / "lift_lowdim_report.json").read_text())
+    assert rec["eval"]["successes"] == 0 and rec["train"]["steps"] == kb["train_steps"]
+    nb = json.loads((ROOT / "notebooks" / "03_train_lift.ipynb").read_text())
+    text = " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
+    pct = lambda r: f"({r['ci95'][0]:.0%}–{r['ci95'][1]:.0%})".replace("%–", "–")
+    kc, sc = rows["keyboard", "course"], rows["scripted", "course"]
+    for said in ("**The budget explains the failure; the demos do not.**",
+                 f"{kb['successes']}/50 {pct(kb)} from the keyboard demos, {sm['successes']}/50 from the smooth ones",
+                 f"the same 6 keyboard demos give {kc['successes']}/50 {pct(kc)}, and the smooth ones {sc['successes']}/50 {pct(sc)}",
+                 f"within Lift's 200 actions it lifts the cube in {kc['successes_within_200']} of the 50 episodes",
+                 f"apart from the smooth demos' {sc['successes_within_200']}; given 400 actions, in {kc['successes']}, within noise",
+                 f"On 6 keyboard demos that is {kb['train_steps']:,} steps", f"only {sm['train_steps']}."):
+        assert said in text, said
+    from dp_lab.sim.evaluate import wilson_interval
+    k200 = {"ci95": wilson_interval(kc["successes_within_200"], 50)}
+    s200 = {"ci95": wilson_interval(sc["successes_within_200"], 50)}
+    assert apart(k200, s200) and not apart(kc, sc)   # the keyboard's cost: in time, not in skill
+    assert "(the report had 6)" not in text   # the 6-against-5 of before

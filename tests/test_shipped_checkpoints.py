@@ -18,7 +18,7 @@ from dp_lab.runtime import cpu_kind
 CKPTS = Path(__file__).resolve().parents[1] / "data" / "checkpoints"
 NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lowdim", "lift_lowdim_5demos",
          "stack_lowdim_transformer", "stack_lowdim_absolute", "lift_lowdim_design_delta", "lift_lowdim_design_absolute",
-         "lift_lowdim_absolute_1000", "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image", "square_image", "square_image_mh"]
+         "lift_lowdim_absolute_1000", "lift_lowdim_report", "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image", "square_image", "square_image_mh"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -41,7 +41,7 @@ def test_record_and_file_agree(name):
 REPLAYS = [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_image", 1), ("mycobot_lowdim", 3),
            ("lift_lowdim_5demos", 2), ("stack_lowdim_transformer", 1), ("stack_lowdim_absolute", 2),
            ("lift_lowdim_design_delta", 2), ("lift_lowdim_design_absolute", 1), ("lift_lowdim_absolute_1000", 1),
-           ("can_lowdim", 2), ("square_lowdim", 1),
+           ("lift_lowdim_report", 1), ("can_lowdim", 2), ("square_lowdim", 1),
            ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1), ("square_image_mh", 1)]
 
 
@@ -76,7 +76,8 @@ def test_every_record_names_the_kind_of_cpu_it_was_evaluated_on():
 
 
 def test_the_5_demo_policy_is_the_data_studys_5_demo_cell():
-    """Notebook 03 loads it as the report's budget: trained on the first 5 demos only, and it fails often."""
+    """The data study's 5-demo cell, which notebook 03 sets beside the report's 6 keyboard demos: trained on
+    the first 5 demos only, and it fails often."""
     rec = json.loads((CKPTS / "lift_lowdim_5demos.json").read_text())
     cfg = torch.load(CKPTS / "lift_lowdim_5demos.pt", weights_only=True)["config"]
     assert (cfg["data"]["max_episodes"], cfg["data"]["val_ratio"]) == (5, 0.0)
@@ -90,7 +91,7 @@ def test_the_5_demo_policy_is_the_data_studys_5_demo_cell():
     nb = json.loads((CKPTS.parents[1] / "notebooks" / "03_train_lift.ipynb").read_text())
     text = " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
     assert "lifts the cube in 30 of the 50 evaluation episodes (60%, 46–72%" in text and "watch it fail" not in text
-    assert "these five hold 265, so the batch stays 256" in text and rec["data"]["overrides"][-1] == "train.batch_size=256"
+    assert rec["data"]["overrides"][-1] == "train.batch_size=256"   # five noisy demos hold 265 windows, a batch of 256
 
 
 def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
