@@ -184,3 +184,25 @@ def test_the_regression_baseline_in_both_action_spaces_is_read_as_it_is():
                  "| Stack | delta | 40 + 39 = 79/100 (70-86%); 16 of its 21 failures at the place | 49/50 (90-100%) |",
                  "| Stack | absolute | 47 + 41 = 88/100 (80-93%); 9 of 12 at the place | 46/50 (81-97%) |"):
         assert said in page, said
+
+
+def test_the_second_lift_seeds_read_as_notebook_06_and_the_results_page_say():
+    from dp_lab.sim.evaluate import wilson_interval
+    table = converged.grid_table(CURVES)
+    pts = lambda name: {p["step"]: p for p in json.loads((CURVES / f"{name}.json").read_text())["points"]}
+    runs = {(s, k): pts(f"Lift_unet_{s}_seed{k}") for s in ("delta", "absolute") for k in (0, 1)}
+    got = {key: [p[step]["successes"] for step in (500, 1000, 2000, 4000)] for key, p in runs.items()}
+    assert got == {("delta", 0): [11, 20, 20, 19], ("delta", 1): [6, 18, 20, 20],
+                   ("absolute", 0): [0, 19, 20, 20], ("absolute", 1): [0, 11, 20, 20]}
+    apart = lambda a, b: a[1] < b[0] or b[1] < a[0]
+    ci = lambda k, n=20: wilson_interval(k, n)
+    assert apart(ci(19), ci(11)) and not apart(ci(6), ci(0)) and apart(ci(17, 40), ci(0, 40))
+    for p in table["recipes"]:
+        if (p["task"], p["backbone"]) == ("Lift", "unet"):
+            assert (p["successes"], p["episodes"], sorted(p["seeds"]), f"{p['ci95'][0]:.0%}") == (100, 100, [0, 1], "96%")
+    nb = _text(ROOT / "notebooks" / "06_design_choices.ipynb")
+    for said in ("each recipe has 100/100 over its two seeds (96–100%)", "seed 1's 11 (34–74%), apart",
+                 "17/40 (29–58%) against 0/40 (0–9%) is apart", "seed 1's absolute run got there at 2,000"):
+        assert said in nb, said
+    page = _text(ROOT / "docs" / "results.md")
+    assert "| U-Net absolute, seed 1 | 0/20 | 11/20 | 20/20 | 20/20 | 50/50, step 4,000 |" in page

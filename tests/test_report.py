@@ -89,3 +89,10 @@ def test_notebook_03_and_the_shipped_policy_read_the_report_study_as_it_is():
     s200 = {"ci95": wilson_interval(sc["successes_within_200"], 50)}
     assert apart(k200, s200) and not apart(kc, sc)   # the keyboard's cost: in time, not in skill
     assert "(the report had 6)" not in text   # the 6-against-5 of before
+    page = " ".join((ROOT / "docs" / "results.md").read_text().split())
+    for (source, budget), r in rows.items():
+        lo, hi = r["ci95"]
+        said = (f"| {budget}: {r['train_steps']:,} steps of {r['batch_size']}, {r['train_seconds'] / 60:.1f} min | "
+                f"{r['successes']}/50 ({lo:.0%}-{hi:.0%})".replace("%-", "-"))
+        assert said in page, said
+    assert f"({kc['mean_steps']:.0f} actions an episode on average, against {sc['mean_steps']:.0f})" in page

@@ -18,18 +18,10 @@ def cmd_study(a: argparse.Namespace) -> int:
     from ..policy.checkpoint import load_policy
     if not a.plot.lower().endswith(".png"):
         raise ValueError(f"--plot {a.plot}: the plot is written as a .png")
-    if a.which == "data":
-        return _study_data(a)
-    if a.which == "film":
-        return _study_film(a)
-    if a.which == "design":
-        return _study_design(a)
-    if a.which == "converged":
-        return _study_converged(a)
-    if a.which == "regression":
-        return _study_regression(a)
-    if a.which == "report":
-        return _study_report(a)
+    own = {"data": _study_data, "film": _study_film, "design": _study_design, "converged": _study_converged,
+           "regression": _study_regression, "report": _study_report}   # the studies that train or read no policy
+    if a.which in own:
+        return own[a.which](a)
     if not a.checkpoint:
         raise ValueError(f"study {a.which} needs --checkpoint: the policy it studies")
     if a.which == "modes" and not a.dataset:
@@ -81,10 +73,10 @@ def _study_film(a: argparse.Namespace) -> int:
     return _write_study(a, json_out, plot_out, "film", film_study(a.seeds, fast=FAST), toy_film.plot_film_study)
 
 
-def _study_design(a: argparse.Namespace) -> int:
+def _given_data_and_outputs(a: argparse.Namespace):
+    """``--data TASK=ZARR`` checked to exist, and the study's JSON and plot outputs, ready: before any work."""
     from .. import safety
-    from ..studies.design_grid import design_study, parse_pairs, plot_design
-    budget = parse_pairs(a.budget, "--budget", float)
+    from ..studies.design_grid import parse_pairs
     datasets = parse_pairs(a.data, "--data")
     for path in datasets.values():
         if not Path(path).exists():
@@ -92,6 +84,13 @@ def _study_design(a: argparse.Namespace) -> int:
     json_out = safety.Output(a.json, "study", a.overwrite, reads=list(datasets.values()))
     plot_out = safety.Output(a.plot, "plot", a.overwrite, reads=list(datasets.values()))
     safety.ready(json_out, plot_out)
+    return datasets, json_out, plot_out
+
+
+def _study_design(a: argparse.Namespace) -> int:
+    from ..studies.design_grid import design_study, parse_pairs, plot_design
+    budget = parse_pairs(a.budget, "--budget", float)
+    datasets, json_out, plot_out = _given_data_and_outputs(a)
     out = design_study(a.tasks, budget, a.seeds, episodes=a.episodes, study_episodes=a.study_episodes,
                        work=a.work or "outputs/design",
                        datasets=datasets, workers=a.workers, overrides=a.set or [], seed_start=a.seed,
@@ -128,21 +127,12 @@ def _study_converged(a: argparse.Namespace) -> int:
 
 
 def _study_regression(a: argparse.Namespace) -> int:
-    from .. import safety
-    from ..studies.converged import grid_table
-    from ..studies.design_grid import parse_pairs
-    from ..studies.converged import DATASETS
+    from ..studies.converged import DATASETS, grid_table
     from ..studies.regression import plot_spaces, spaces_study
     unknown = [t for t in a.tasks if t not in DATASETS]
     if unknown:
         raise ValueError(f"study regression --tasks {' '.join(unknown)}: the grid's tasks are {', '.join(DATASETS)}")
-    datasets = parse_pairs(a.data, "--data")
-    for path in datasets.values():
-        if not Path(path).exists():
-            raise FileNotFoundError(f"--data: {path}: no such dataset")
-    json_out = safety.Output(a.json, "study", a.overwrite, reads=list(datasets.values()))
-    plot_out = safety.Output(a.plot, "plot", a.overwrite, reads=list(datasets.values()))
-    safety.ready(json_out, plot_out)
+    datasets, json_out, plot_out = _given_data_and_outputs(a)
     out = spaces_study(a.tasks, a.spaces, a.seeds, steps=a.baseline_steps, episodes=a.episodes, workers=a.workers,
                        datasets=datasets)
     recipes = grid_table(a.curves)["recipes"] if Path(a.curves).is_dir() else []
