@@ -9,7 +9,7 @@ import pytest
 
 from dp_lab.config import get_preset
 from dp_lab.data.replay_buffer import ReplayBuffer
-from dp_lab.studies import report
+from dp_lab.studies import data_scaling, report
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["unet.down_dims=[16,32]", "unet.diffusion_step_embed_dim=16", "train.batch_size=16", "train.warmup_steps=2",
@@ -21,7 +21,7 @@ def test_the_reports_budget_is_the_reference_colabs_100_epochs_of_64():
     base = get_preset("lift_lowdim")
     course = report.budget_config(base, buf, 6, "course")
     ours = report.budget_config(base, buf, 6, "report")
-    windows = report._windows(buf, course, 6)
+    windows = data_scaling.window_count(buf, course, 6)
     assert (course.train.lr, course.train.num_steps, course.train.batch_size) == (base.train.lr, 2000, 256)
     assert (ours.train.lr, ours.train.warmup_steps, ours.train.batch_size) == (1e-4, 500, 64)
     assert ours.train.num_steps == 100 * -(-windows // 64) and ours.data.max_episodes == 6 and ours.data.val_ratio == 0

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["prepare_data", "cell_config", "fitting_batch", "data_study", "cell_name", "summarise", "run_cell"]
+__all__ = ["prepare_data", "cell_config", "fitting_batch", "window_count", "data_study", "cell_name", "summarise", "run_cell"]
 
 
 KEYBOARD_MAX_STEPS = 400   # a keyboard-like Lift demo takes about four times the expert's 54 steps
@@ -106,13 +106,18 @@ def cell_config(cfg, buf, n_demos: int, seed: int = 0):
                                 f"train.batch_size={fitting_batch(buf, cfg, n_demos)}"])
 
 
-def fitting_batch(buf, cfg, n_demos: int) -> int:
-    """The largest power-of-two fraction of ``cfg``'s batch that ``n_demos`` episodes of ``buf`` fill."""
+def window_count(buf, cfg, n_demos: int) -> int:
+    """The training windows of ``cfg``'s horizons in the first ``n_demos`` episodes of ``buf``."""
     from ..data.sampler import SequenceSampler
 
     hc = cfg.horizon
-    n = len(SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps,
-                            episode_ids=list(range(min(n_demos, buf.n_episodes))), keys=["action"], obs_keys=[]))
+    return len(SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps,
+                               episode_ids=list(range(min(n_demos, buf.n_episodes))), keys=["action"], obs_keys=[]))
+
+
+def fitting_batch(buf, cfg, n_demos: int) -> int:
+    """The largest power-of-two fraction of ``cfg``'s batch that ``n_demos`` episodes of ``buf`` fill."""
+    n = window_count(buf, cfg, n_demos)
     batch = cfg.train.batch_size
     while batch > n and batch > 1:
         batch //= 2

@@ -43,27 +43,19 @@ BUDGETS = ("report", "course")
 LIFT_STEPS = 200   # Lift's own episode length (DEFAULT_MAX_STEPS)
 
 
-def _windows(buf, cfg, n_demos: int) -> int:
-    from ..data.sampler import SequenceSampler
-
-    hc = cfg.horizon
-    return len(SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps,
-                               episode_ids=list(range(min(n_demos, buf.n_episodes))), keys=["action"], obs_keys=[]))
-
-
 def budget_config(cfg, buf, n_demos: int, budget: str, seed: int = 0):
     """``cfg`` on the first ``n_demos`` episodes of ``buf`` (:func:`.data_scaling.cell_config`) with
     the ``budget``'s recipe: ``"course"`` keeps ``cfg``'s; ``"report"`` is :data:`REPORT_RECIPE` for
     :data:`REPORT_EPOCHS` epochs of the demos' windows."""
     from ..config import with_overrides
-    from .data_scaling import cell_config
+    from .data_scaling import cell_config, window_count
 
     if budget not in BUDGETS:
         raise ValueError(f"budget {budget!r}: expected one of {', '.join(BUDGETS)}")
     cfg = cell_config(cfg, buf, n_demos, seed)
     if budget == "course":
         return cfg
-    steps = REPORT_EPOCHS * math.ceil(_windows(buf, cfg, n_demos) / 64)
+    steps = REPORT_EPOCHS * math.ceil(window_count(buf, cfg, n_demos) / 64)
     return with_overrides(cfg, [*REPORT_RECIPE, f"train.num_steps={steps}"])
 
 
@@ -77,7 +69,7 @@ def report_study(n_demos: int = 6, sources: Sequence[str] = SOURCES, budgets: Se
     from ..config import get_preset, with_overrides
     from ..data.replay_buffer import ReplayBuffer
     from ..sim.envs import EVAL_SEEDS_START
-    from .data_scaling import prepare_data, run_cell
+    from .data_scaling import prepare_data, run_cell, window_count
 
     for s in sources:
         if s not in SOURCES:
@@ -95,7 +87,7 @@ def report_study(n_demos: int = 6, sources: Sequence[str] = SOURCES, budgets: Se
                 cfg = with_overrides(budget_config(base, buf, n_demos, budget, int(seed)), list(overrides))
                 row = run_cell(cfg, zarr, work / "runs" / f"{source}_{budget}_n{n_demos}_seed{seed}",
                                {"source": source, "budget": budget, "n_demos": n_demos, "train_seed": int(seed),
-                                "demo_steps": lengths, "windows": _windows(buf, cfg, n_demos)},
+                                "demo_steps": lengths, "windows": window_count(buf, cfg, n_demos)},
                                episodes, EVAL_SEEDS_START, progress, max_steps)
                 row["successes_within_200"] = sum(e["success"] and e["steps"] <= LIFT_STEPS for e in row["per_episode"])
                 rows.append(row)
