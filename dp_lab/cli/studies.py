@@ -19,7 +19,7 @@ def cmd_study(a: argparse.Namespace) -> int:
     if not a.plot.lower().endswith(".png"):
         raise ValueError(f"--plot {a.plot}: the plot is written as a .png")
     own = {"data": _study_data, "film": _study_film, "design": _study_design, "converged": _study_converged,
-           "regression": _study_regression, "report": _study_report}   # the studies that train or read no policy
+           "regression": _study_regression, "report": _study_report, "tuning": _study_tuning}   # the studies that train or read no policy
     if a.which in own:
         return own[a.which](a)
     if not a.checkpoint:
@@ -73,16 +73,18 @@ def _study_film(a: argparse.Namespace) -> int:
     return _write_study(a, json_out, plot_out, "film", film_study(a.seeds, fast=FAST), toy_film.plot_film_study)
 
 
-def _given_data_and_outputs(a: argparse.Namespace):
-    """``--data TASK=ZARR`` checked to exist, and the study's JSON and plot outputs, ready: before any work."""
+def _given_data_and_outputs(a: argparse.Namespace, overwrite: bool | None = None):
+    """``--data TASK=ZARR`` checked to exist, and the study's JSON and plot outputs, ready: before any work.
+    ``overwrite`` (default ``--overwrite``) True for a summary the study redraws from what it holds."""
     from .. import safety
+    overwrite = a.overwrite if overwrite is None else overwrite
     from ..studies.design_grid import parse_pairs
     datasets = parse_pairs(a.data, "--data")
     for path in datasets.values():
         if not Path(path).exists():
             raise FileNotFoundError(f"--data: {path}: no such dataset")
-    json_out = safety.Output(a.json, "study", a.overwrite, reads=list(datasets.values()))
-    plot_out = safety.Output(a.plot, "plot", a.overwrite, reads=list(datasets.values()))
+    json_out = safety.Output(a.json, "study", overwrite, reads=list(datasets.values()))
+    plot_out = safety.Output(a.plot, "plot", overwrite, reads=list(datasets.values()))
     safety.ready(json_out, plot_out)
     return datasets, json_out, plot_out
 
@@ -101,29 +103,48 @@ def _study_design(a: argparse.Namespace) -> int:
 
 
 def _study_converged(a: argparse.Namespace) -> int:
-    from .. import safety
     from ..studies.converged import DATASETS, grid_table, parse_cell, plot_converged, run_cell
-    from ..studies.design_grid import parse_pairs
     from ..runtime import shipped
     cells = [parse_cell(name) for name in a.cells]   # a bad name fails here, before any work
     if cells and a.train_steps is None:
         raise ValueError("study converged --cells needs --train-steps: how long each cell trains")
     if cells and a.study_episodes < 1:
         raise ValueError("study converged --cells needs --study-episodes of at least 1: its curve's episodes")
-    given = parse_pairs(a.data, "--data")
+    given, json_out, plot_out = _given_data_and_outputs(a, overwrite=True)   # the summary, redrawn from the cells
     datasets = {c["task"]: given.get(c["task"]) or str(shipped(*DATASETS[c["task"]])) for c in cells}
-    for path in datasets.values():
-        if not Path(path).exists():
-            raise FileNotFoundError(f"--data: {path}: no such dataset")
-    json_out = safety.Output(a.json, "study", overwrite=True)   # the study's own summary, redrawn from the cells
-    plot_out = safety.Output(a.plot, "plot", overwrite=True)
-    safety.ready(json_out, plot_out)
+    curves = a.curves or "data/studies/curves"
     for name, c in zip(a.cells, cells):
-        run_cell(name, a.train_steps, datasets[c["task"]], work=a.work or "outputs/curves", curves=a.curves,
+        run_cell(name, a.train_steps, datasets[c["task"]], work=a.work or "outputs/curves", curves=curves,
                  episodes=a.study_episodes, eval_episodes=a.episodes, workers=a.workers)
-    table = grid_table(a.curves)
-    return _write_study(a, json_out, plot_out, "converged", table, lambda t: plot_converged(t, a.curves),
+    table = grid_table(curves)
+    return _write_study(a, json_out, plot_out, "converged", table, lambda t: plot_converged(t, curves),
                         lambda c: f"{c['cell']:>32}: {_rate(c)} at step {c['picked_step']} ({c['status']})")
+
+
+def _study_tuning(a: argparse.Namespace) -> int:
+    from ..studies.converged import DATASETS
+    from ..studies.tuning import plot_tuning, run_setting, settings, tuning_table
+    unknown = [t for t in a.tasks if t not in DATASETS]
+    if unknown:
+        raise ValueError(f"study tuning --tasks {' '.join(unknown)}: the grid's tasks are {', '.join(DATASETS)}")
+    if a.train_steps is None:
+        raise ValueError("study tuning needs --train-steps: how long each setting trains")
+    if a.study_episodes < 1:
+        raise ValueError("study tuning needs --study-episodes of at least 1: each setting's curve's episodes")
+    if len(a.seeds) != 1:
+        raise ValueError(f"study tuning --seeds {' '.join(map(str, a.seeds))}: the sweep takes one training seed")
+    curves = a.curves or "data/studies/tuning"
+    datasets, json_out, plot_out = _given_data_and_outputs(a, overwrite=True)   # the summary, redrawn each time
+    for task in a.tasks:
+        for backbone in a.backbones:
+            for setting in settings(task, backbone):
+                run_setting(task, backbone, setting, a.train_steps, datasets.get(task), seed=a.seeds[0],
+                            work=a.work or "outputs/tuning", curves=curves, episodes=a.study_episodes,
+                            workers=a.workers)
+    return _write_study(a, json_out, plot_out, "tuning", tuning_table(curves), plot_tuning, lambda b: (
+        f"{b['task']:>5} {b['backbone']:>11}: {b['reaching_0.9']} of {b['settings']} settings reach 90%; best "
+        f"{b['best']} ({b['best_last']['successes']}/{b['best_last']['episodes']}); preset within noise of it: "
+        f"{b['preset_within_noise_of_best']}"), rows="backbones")
 
 
 def _study_regression(a: argparse.Namespace) -> int:
@@ -135,7 +156,8 @@ def _study_regression(a: argparse.Namespace) -> int:
     datasets, json_out, plot_out = _given_data_and_outputs(a)
     out = spaces_study(a.tasks, a.spaces, a.seeds, steps=a.baseline_steps, episodes=a.episodes, workers=a.workers,
                        datasets=datasets)
-    recipes = grid_table(a.curves)["recipes"] if Path(a.curves).is_dir() else []
+    curves = a.curves or "data/studies/curves"
+    recipes = grid_table(curves)["recipes"] if Path(curves).is_dir() else []
     return _write_study(a, json_out, plot_out, "regression", out, lambda o: plot_spaces(o, recipes), lambda c: (
         f"{c['task']:>5} {c['action_space']:>8} seed {c['seed']}: {_rate(c)}, train {c['train_seconds']} s"))
 
@@ -151,7 +173,7 @@ def _study_report(a: argparse.Namespace) -> int:
     plot_out = safety.Output(a.plot, "plot", a.overwrite)
     safety.ready(json_out, plot_out)
     out = report_study(demos[0], seeds=a.seeds, episodes=a.episodes, max_steps=a.max_steps or 400,
-                       work=a.work or "outputs/report")
+                       work=a.work or "outputs/report", workers=a.workers)
     return _write_study(a, json_out, plot_out, "report", out, plot_report, lambda c: (
         f"{c['source']:>8} demos, {c['budget']:>6} budget, seed {c['train_seed']}: {_rate(c)}, "
         f"{c['successes_within_200']} within 200 actions"), rows="rows")
@@ -187,7 +209,7 @@ def _study_data(a: argparse.Namespace) -> int:
     plot_out = safety.Output(a.plot, "plot", a.overwrite)
     safety.ready(json_out, plot_out)
     out = data_study(a.config, a.demos or [5, 10, 25, 50, 100], a.noise, a.seeds, episodes=a.episodes, work=a.work or "outputs/data_study",
-                     seed_start=a.seed, overrides=a.set or [])
+                     seed_start=a.seed, overrides=a.set or [], workers=a.workers)
     return _write_study(a, json_out, plot_out, "data", out, lambda o: viz.plot_data_study([o]), lambda c: (
         f"N={c['n_demos']:>3} noise={c['action_noise']:g}: {_rate(c)}, train {c['train_minutes']} min"))
 
@@ -208,9 +230,11 @@ def register(sub) -> None:
                     "regression: the MSE baseline for each --tasks, --spaces and --seeds, trained --baseline-steps "
                     "and evaluated on --episodes, beside the converged U-Net cells in --curves "
                     "(dp_lab.studies.regression). report: the summer report's 6 demos recorded by keyboard or by the "
-                    "expert, trained on the report's budget or the course's (dp_lab.studies.report).")
+                    "expert, trained on the report's budget or the course's (dp_lab.studies.report). tuning: the "
+                    "same lr x warm-up sweep (and DP-T's attention dropout) for each --backbones on each --tasks, "
+                    "--train-steps a setting, read on --study-episodes; held settings skipped (dp_lab.studies.tuning).")
     c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film", "design", "converged",
-                                          "regression", "report"])
+                                          "regression", "report", "tuning"])
     c.add_argument("--checkpoint", default=None, help="horizon, steps, modes: the policy studied")
     c.add_argument("--episodes", type=whole(1, 100_000), default=20, help="episodes per setting")
     c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the study seeds "
@@ -221,7 +245,7 @@ def register(sub) -> None:
                    help="data: numbers of demos (default 5 10 25 50 100); report: the one count (default 6)")
     c.add_argument("--noise", type=number(0, 1), nargs="+", default=[0.0, 0.2],
                    help="data: DART-style action noise (std in normalised action units) of the recorded demos")
-    c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data, regression, report: training seeds per cell; film: training seeds")
+    c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data, regression, report: training seeds per cell; film: training seeds; tuning: the one seed")
     c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="data: config overrides for every cell")
     c.add_argument("--work", default=None, help="data, design, report, converged: where the demos, buffers and "
                    "runs go (default outputs/data_study, outputs/design, outputs/report, outputs/curves) "
@@ -229,7 +253,7 @@ def register(sub) -> None:
     c.add_argument("--values", type=whole(1, 100_000), nargs="*", default=None,
                    help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
     c.add_argument("--dataset", default=None, help="modes: the dataset the regression baseline trains on")
-    c.add_argument("--tasks", nargs="+", default=["Stack", "Lift"], help="design, regression: the tasks")
+    c.add_argument("--tasks", nargs="+", default=["Stack", "Lift"], help="design, regression, tuning: the tasks")
     c.add_argument("--budget", nargs="+", metavar="TASK=SECONDS", default=[],
                    help="design: seconds of one core each cell trains for, per task, e.g. Stack=360 Lift=180")
     c.add_argument("--data", nargs="*", metavar="TASK=ZARR", default=[],
@@ -237,7 +261,7 @@ def register(sub) -> None:
     c.add_argument("--study-episodes", type=whole(0, 100_000), default=20,
                    help="design: study-seed episodes per run, on which the runs to ship are picked")
     c.add_argument("--workers", type=whole(1, 64), default=2, help="design: cells trained at once, a core each; "
-                   "horizon, steps: processes playing episodes (the same results as one)")
+                   "the other studies: processes playing episodes (the same results as one)")
     c.add_argument("--obs", choices=["lowdim", "image"], default="lowdim",
                    help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only)")
     c.add_argument("--backbones", nargs="+", choices=["unet", "transformer"], default=["unet", "transformer"],
@@ -250,9 +274,10 @@ def register(sub) -> None:
                    help="modes, regression: regression training steps")
     c.add_argument("--cells", nargs="*", default=[], metavar="CELL", help="converged: cells to train and measure, "
                    "e.g. Lift_unet_delta_seed1 (none: summarise the held ones)")
-    c.add_argument("--train-steps", type=whole(1, 100_000_000), default=None, help="converged: steps each cell trains")
-    c.add_argument("--curves", default="data/studies/curves", help="converged: where each cell's curve and "
-                   "evaluation are kept, and read back")
+    c.add_argument("--train-steps", type=whole(1, 100_000_000), default=None, help="converged, tuning: steps each cell or setting trains")
+    c.add_argument("--curves", default=None, help="converged, regression: where each cell's curve and "
+                   "evaluation are kept, and read back (default data/studies/curves); tuning: each setting's "
+                   "curve (default data/studies/tuning)")
     c.add_argument("--json", required=True)
     c.add_argument("--plot", required=True, help="a .png")
     add_overwrite(c)

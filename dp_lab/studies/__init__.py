@@ -2,8 +2,8 @@
 ``python -m dp_lab curve``): the toy and its FiLM ablation (notebook 01, :mod:`.toy`, :mod:`.toy_film`),
 the MSE-regression baseline (:mod:`.regression`), data scaling and the report's failure (03,
 :mod:`.data_scaling`, :mod:`.report`), T_a, DDIM steps and modes (04, :mod:`.inference`), the design
-grid, its measures and the grid at convergence (06, :mod:`.design_grid`, :mod:`.measures`,
-:mod:`.converged`), learning curves (:mod:`.curves`), and the plots the notebooks share (:mod:`.viz`).
+grid, its measures, the grid at convergence and its equal-tuning sweep (06, :mod:`.design_grid`,
+:mod:`.measures`, :mod:`.converged`, :mod:`.tuning`), learning curves (:mod:`.curves`), and the plots the notebooks share (:mod:`.viz`).
 
 Owns: every comparison the course states, and the plot it is read from.
 May import: every part below it (training, data, sim, robots, policy, nets, config, core, safety, runtime).

@@ -28,7 +28,7 @@ import re
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["parse_cell", "run_cell", "grid_table", "pool", "plot_converged", "BUDGET_MINUTES", "DATASETS"]
+__all__ = ["parse_cell", "run_cell", "train_and_curve", "brief", "grid_table", "pool", "plot_converged", "BUDGET_MINUTES", "DATASETS"]
 
 BUDGET_MINUTES = (2, 4, 8, 16)
 DATASETS = {"Lift": ("lift_lowdim", "low_dim.zarr"), "Stack": ("stack_lowdim", "low_dim.zarr")}   # under data/
@@ -59,9 +59,7 @@ def run_cell(name: str, train_steps: int, dataset: str | Path | None = None, wor
     the episodes (both for tests). Returns {"cell", "skipped", "picked_step"}."""
     from ..runtime import shipped
     from ..sim.evaluate import evaluate_checkpoint
-    from ..training.loop import train
     from ..training.snapshots import list_snapshots
-    from .curves import learning_curve
     from .design_grid import grid_config
 
     cell = parse_cell(name)
@@ -72,11 +70,9 @@ def run_cell(name: str, train_steps: int, dataset: str | Path | None = None, wor
     dataset = Path(dataset or shipped(*DATASETS[cell["task"]]))
     run = Path(work) / name
     cfg = grid_config(cell["task"], cell["backbone"], cell["action_space"], cell["seed"], train_steps,
-               (*SNAPSHOTS, *overrides))
-    log(f"{name}: training {train_steps} steps into {run}")
-    train(cfg, dataset, run, resume="auto", progress=progress, log=log)
-    curve = learning_curve(run, episodes=episodes, workers=workers, json_path=out["curve"], plot=out["plot"],
-                           max_steps=max_steps, progress=progress, log=log)
+                      (*SNAPSHOTS, *overrides))
+    curve = train_and_curve(name, cfg, dataset, run, out["curve"], out["plot"], episodes, workers, max_steps,
+                            progress, log)
     picked = curve["best"]["step"]
     snapshot = dict(list_snapshots(run))[picked]
     log(f"{name}: the curve picked step {picked} ({curve['status']}); {eval_episodes} evaluation episodes")
@@ -85,7 +81,21 @@ def run_cell(name: str, train_steps: int, dataset: str | Path | None = None, wor
     return {"cell": name, "skipped": False, "picked_step": picked}
 
 
-def _brief(point: dict | None) -> dict | None:
+def train_and_curve(name: str, cfg, dataset: Path, run: Path, curve_json: Path, curve_plot: Path, episodes: int,
+                    workers: int, max_steps: int | None, progress: bool, log) -> dict:
+    """Train ``cfg`` into ``run`` (resuming) with its snapshots, then its learning curve on ``episodes``
+    study episodes (resuming too): the first two steps of a cell, shared with :mod:`.tuning`."""
+    from ..training.loop import train
+    from .curves import learning_curve
+
+    log(f"{name}: training {cfg.train.num_steps} steps into {run}")
+    train(cfg, dataset, run, resume="auto", progress=progress, log=log)
+    return learning_curve(run, episodes=episodes, workers=workers, json_path=curve_json, plot=curve_plot,
+                          max_steps=max_steps, progress=progress, log=log)
+
+
+def brief(point: dict | None) -> dict | None:
+    """A curve point in a table: its step, minutes of training, successes of episodes and interval."""
     if point is None:
         return None
     return {"step": point["step"], "minutes": round(point["train_seconds"] / 60, 2),
@@ -108,9 +118,9 @@ def grid_table(curves: str | Path = "data/studies/curves", budgets: Sequence[flo
         by_step = {p["step"]: p for p in curve["points"]}
         reach = curve["first_reaching"].get("0.9")
         rows.append({**parse_cell(name), "cell": name, "last_step": curve["last_step"], "status": curve["status"],
-                     "at_minutes": {f"{m:g}": _brief(at_minutes(curve, m)) for m in budgets},
-                     "plateau": _brief(by_step.get((curve["plateau"] or {}).get("step"))),
-                     "reaches_0.9": None if reach is None else _brief(by_step[reach["step"]]),
+                     "at_minutes": {f"{m:g}": brief(at_minutes(curve, m)) for m in budgets},
+                     "plateau": brief(by_step.get((curve["plateau"] or {}).get("step"))),
+                     "reaches_0.9": None if reach is None else brief(by_step[reach["step"]]),
                      "picked_step": picked, "successes": ev["successes"], "episodes": ev["episodes"],
                      "success_rate": ev["success_rate"], "ci95": ev["ci95"], "machine": ev.get("machine")})
     return {"budget_minutes": list(budgets), "cells": rows, "recipes": pool(rows)}

@@ -125,22 +125,25 @@ def fitting_batch(buf, cfg, n_demos: int) -> int:
 
 
 def _cell(cfg, zarr_path: Path, run_dir: Path, n_demos: int, noise: float, seed: int, episodes: int,
-          seed_start: int, progress: bool, max_steps: int | None = None) -> dict:
+          seed_start: int, progress: bool, max_steps: int | None = None, workers: int = 1) -> dict:
     """Train (or resume) one cell and evaluate it; the row, read back if it was done before."""
     from ..data.replay_buffer import ReplayBuffer
 
     cfg = cell_config(cfg, ReplayBuffer.open(zarr_path), n_demos, seed)
     return run_cell(cfg, zarr_path, run_dir, {"config": cfg.name, "n_demos": n_demos, "action_noise": noise,
-                                              "train_seed": seed}, episodes, seed_start, progress, max_steps)
+                                              "train_seed": seed}, episodes, seed_start, progress, max_steps,
+                    workers=workers)
 
 
 def run_cell(cfg, zarr_path: Path, run_dir: Path, row: dict, episodes: int, seed_start: int, progress: bool,
-             max_steps: int | None = None, study_episodes: int = 0) -> dict:
+             max_steps: int | None = None, study_episodes: int = 0, workers: int = 1) -> dict:
     """Train ``cfg`` on ``zarr_path`` into ``run_dir`` (resuming), evaluate its EMA policy on
     ``episodes`` seeds from ``seed_start``, and return ``row`` with the outcome. The row is saved as
     ``run_dir/eval.json``; a study run again reads it back instead of redoing a finished cell with the
     same config and seeds. ``study_episodes`` > 0 also evaluates on the study seeds (from
-    ``dp_lab.studies.inference.STUDY_SEEDS_START``), the seeds a choice between runs may be made on."""
+    ``dp_lab.studies.inference.STUDY_SEEDS_START``), the seeds a choice between runs may be made on.
+    ``workers`` processes play the episodes (the same outcomes as one; the design grid, which trains a
+    cell per core, keeps one)."""
     import json
 
     from .. import safety
@@ -159,7 +162,7 @@ def run_cell(cfg, zarr_path: Path, run_dir: Path, row: dict, episodes: int, seed
     run = train(cfg, zarr_path, run_dir, resume=True, progress=progress)
     t0 = time.perf_counter()
     res = evaluate_checkpoint(run_dir / "checkpoint.pt", episodes=episodes, seed=seed_start, progress=progress,
-                              max_steps=max_steps, overwrite=True)
+                              max_steps=max_steps, overwrite=True, workers=workers)
     row = {**row, "episodes": episodes, "seed_start": seed_start, "max_steps": max_steps,
            "successes": res["successes"], "success_rate": res["success_rate"], "ci95": res["ci95"],
            "mean_steps": res["mean_steps"], "train_steps": cfg.train.num_steps, "batch_size": cfg.train.batch_size,
@@ -168,7 +171,7 @@ def run_cell(cfg, zarr_path: Path, run_dir: Path, row: dict, episodes: int, seed
            "per_episode": res["per_episode"], "train_config": cfg.to_dict(), "precision": run["precision"]}
     if study_episodes:
         study = evaluate_checkpoint(run_dir / "checkpoint.pt", episodes=study_episodes, seed=STUDY_SEEDS_START,
-                                    progress=progress, max_steps=max_steps, overwrite=True)
+                                    progress=progress, max_steps=max_steps, overwrite=True, workers=workers)
         row.update(study_episodes=study_episodes, study_successes=study["successes"])
     safety.write_json(safety.Output(eval_path, "eval", overwrite=True), row)
     return row
@@ -177,7 +180,8 @@ def run_cell(cfg, zarr_path: Path, run_dir: Path, row: dict, episodes: int, seed
 def data_study(config: str = "lift_lowdim", demos: Sequence[int] = (5, 10, 25, 50, 100),
                noises: Sequence[float] = (0.0, 0.2), seeds: Sequence[int] = (0,), episodes: int = 50,
                work: str | Path = "outputs/data_study", seed_start: int | None = None,
-               overrides: Sequence[str] = (), max_steps: int | None = None, progress: bool = True) -> dict:
+               overrides: Sequence[str] = (), max_steps: int | None = None, progress: bool = True,
+               workers: int = 1) -> dict:
     """Success over unseen seeds for each (N demos, action noise, training seed); JSON-ready.
 
     Returns {"config", "demos", "noises", "seeds", "episodes", "seed_start", "rows": [...],
@@ -204,7 +208,7 @@ def data_study(config: str = "lift_lowdim", demos: Sequence[int] = (5, 10, 25, 5
             for seed in seeds:
                 run_dir = work / "runs" / cell_name(config, n, float(noise), int(seed))
                 rows.append(_cell(cfg, zarr_path, run_dir, n, float(noise), int(seed), episodes, seed_start,
-                                  progress, max_steps))
+                                  progress, max_steps, workers))
                 r = rows[-1]
                 print(f"[data study] {config} N={n} noise={noise:g} seed={seed}: {r['successes']}/{episodes} "
                       f"(train {r['train_seconds'] / 60:.1f} min)", flush=True)

@@ -62,10 +62,11 @@ def budget_config(cfg, buf, n_demos: int, budget: str, seed: int = 0):
 def report_study(n_demos: int = 6, sources: Sequence[str] = SOURCES, budgets: Sequence[str] = BUDGETS,
                  seeds: Sequence[int] = (0,), episodes: int = 50, max_steps: int = 400,
                  work: str | Path = "outputs/report", overrides: Sequence[str] = (), progress: bool = True,
-                 log=print) -> dict:
+                 log=print, workers: int = 1) -> dict:
     """Success on the evaluation seeds for each demo source x budget x training seed; JSON-ready
     ({"n_demos", "max_steps", "rows": [...]}, a row a run, with ``successes_within_200``).
-    ``overrides`` (``part.field=value``) go after each cell's recipe (for tests)."""
+    ``overrides`` (``part.field=value``) go after each cell's recipe (for tests); ``workers`` processes
+    play the evaluation episodes (the same outcomes as one)."""
     from ..config import get_preset, with_overrides
     from ..data.replay_buffer import ReplayBuffer
     from ..sim.envs import EVAL_SEEDS_START
@@ -88,7 +89,7 @@ def report_study(n_demos: int = 6, sources: Sequence[str] = SOURCES, budgets: Se
                 row = run_cell(cfg, zarr, work / "runs" / f"{source}_{budget}_n{n_demos}_seed{seed}",
                                {"source": source, "budget": budget, "n_demos": n_demos, "train_seed": int(seed),
                                 "demo_steps": lengths, "windows": window_count(buf, cfg, n_demos)},
-                               episodes, EVAL_SEEDS_START, progress, max_steps)
+                               episodes, EVAL_SEEDS_START, progress, max_steps, workers=workers)
                 row["successes_within_200"] = sum(e["success"] and e["steps"] <= LIFT_STEPS for e in row["per_episode"])
                 rows.append(row)
                 log(f"[report] {source} demos, {budget} budget, seed {seed}: {row['successes']}/{episodes} in "
