@@ -206,3 +206,66 @@ def test_the_second_lift_seeds_read_as_notebook_06_and_the_results_page_say():
         assert said in nb, said
     page = _text(ROOT / "docs" / "results.md")
     assert "| U-Net absolute, seed 1 | 0/20 | 11/20 | 20/20 | 20/20 | 50/50, step 4,000 |" in page
+
+
+def test_the_second_stack_seeds_read_as_notebook_06_and_the_results_page_say():
+    from dp_lab.sim.evaluate import wilson_interval
+    table = converged.grid_table(CURVES)
+    pts = lambda name: {p["step"]: p for p in json.loads((CURVES / f"{name}.json").read_text())["points"]}
+    got = {(s, k): [pts(f"Stack_unet_{s}_seed{k}")[step]["successes"] for step in (500, 1000, 2000, 4000)]
+           for s in ("delta", "absolute") for k in (0, 1)}
+    assert got == {("delta", 0): [0, 13, 18, 19], ("delta", 1): [2, 8, 16, 19],
+                   ("absolute", 0): [0, 1, 20, 19], ("absolute", 1): [0, 2, 19, 19]}
+    evals = {(r["action_space"], r["seed"]): (r["successes"], r["picked_step"]) for r in table["cells"]
+             if (r["task"], r["backbone"]) == ("Stack", "unet")}
+    assert evals == {("delta", 0): (49, 4000), ("delta", 1): (49, 4000), ("absolute", 0): (46, 2000),
+                     ("absolute", 1): (47, 4000)}
+    pooled = {p["action_space"]: p for p in table["recipes"] if (p["task"], p["backbone"]) == ("Stack", "unet")}
+    assert (pooled["delta"]["successes"], pooled["absolute"]["successes"]) == (98, 93)
+    apart = lambda a, b: a[1] < b[0] or b[1] < a[0]
+    ci = lambda k, n=20: wilson_interval(k, n)
+    assert not apart(pooled["delta"]["ci95"], pooled["absolute"]["ci95"])             # "within noise"
+    assert not apart(ci(8), ci(2)) and apart(ci(21, 40), ci(3, 40))                   # alone / pooled at 1,000
+    assert not apart(ci(34, 40), ci(39, 40))                                          # "from 2,000 steps"
+    pct = lambda k, n: "({:.0%}–{:.0%})".format(*wilson_interval(k, n)).replace("%–", "–")
+    nb = _text(ROOT / "notebooks" / "06_design_choices.ipynb")
+    for said in (f"so **98/100** {pct(98, 100)} against **93/100** {pct(93, 100)} over two seeds each: within noise",
+                 f"seed 1's 8/20 {pct(8, 20)} alone is within noise of its 2/20 {pct(2, 20)}",
+                 f"21/40 {pct(21, 40)} against 3/40 {pct(3, 40)}, are apart", "within noise (34/40 against 39/40)"):
+        assert said in nb, said
+    page = _text(ROOT / "docs" / "results.md")
+    for said in ("| U-Net absolute, seed 1 | 0/20 | 2/20 | 19/20 | 19/20 | 47/50, step 4,000 |",
+                 "delta 98/100 (93-99%), absolute 93/100 (86-97%) over two seeds each, within noise of each other"):
+        assert said in page, said
+
+
+def test_the_absolute_transformer_stack_cell_reads_as_notebook_06_and_the_results_page_say():
+    from dp_lab.sim.evaluate import wilson_interval
+    curve = json.loads((CURVES / "Stack_transformer_absolute_seed0.json").read_text())
+    at = {p["step"]: p for p in curve["points"]}
+    assert [at[s]["successes"] for s in (125, 250, 500, 1000, 2000, 4000)] == [1, 0, 0, 1, 14, 16]
+    assert curve["status"] == "plateaued" and curve["plateau"]["step"] == 2000 and curve["first_reaching"]["0.9"] is None
+    assert round(at[4000]["train_seconds"] / 60, 1) == 35.3
+    table = converged.grid_table(CURVES)
+    cell = next(r for r in table["cells"] if r["cell"] == "Stack_transformer_absolute_seed0")
+    assert (cell["successes"], cell["episodes"], cell["picked_step"]) == (42, 50, 4000)
+    ev = json.loads((CURVES / "Stack_transformer_absolute_seed0_eval.json").read_text())
+    assert ev["failure_phases"] == {"grasp": 3, "transport": 3, "place": 0, "release": 2}
+    apart = lambda a, b: a[1] < b[0] or b[1] < a[0]
+    mine = wilson_interval(42, 50)
+    pooled = {(p["backbone"], p["action_space"]): p for p in table["recipes"] if p["task"] == "Stack"}
+    seed0 = {(r["backbone"], r["action_space"]): r for r in table["cells"] if r["task"] == "Stack" and r["seed"] == 0}
+    assert not apart(mine, seed0["transformer", "delta"]["ci95"])                    # 46/50: within noise
+    assert pooled["unet", "absolute"]["successes"] == 93 and not apart(mine, pooled["unet", "absolute"]["ci95"])
+    assert seed0["unet", "delta"]["successes"] == 49 and not apart(mine, seed0["unet", "delta"]["ci95"])
+    assert pooled["unet", "delta"]["successes"] == 98 and apart(mine, pooled["unet", "delta"]["ci95"])
+    nb = _text(ROOT / "notebooks" / "06_design_choices.ipynb")
+    for said in ("14 (48–85%) at 2,000 and 16 (58–92%) at 4,000", "pick stacks **42/50** (71–92%)",
+                 "(3 failures at the grasp, 3 in transport, 2 at the release)",
+                 "of the delta U-Net's seed 0 (49/50, 90–100%), but apart from the delta U-Net's two seeds pooled "
+                 "(98/100, 93–99%)", "it reached 42/50 in 4,000 steps (35 minutes)"):
+        assert said in nb, said
+    page = _text(ROOT / "docs" / "results.md")
+    for said in ("stacks **42/50 = 84% (71-92%)** of the evaluation episodes",
+                 "| DP-T absolute: study episodes | 1/20 | 0/20 | 0/20 | 1/20 (1-24%) | 14/20 (48-85%) | 16/20 (58-92%) |"):
+        assert said in page, said
