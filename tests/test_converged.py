@@ -269,3 +269,42 @@ def test_the_absolute_transformer_stack_cell_reads_as_notebook_06_and_the_result
     for said in ("stacks **42/50 = 84% (71-92%)** of the evaluation episodes",
                  "| DP-T absolute: study episodes | 1/20 | 0/20 | 0/20 | 1/20 (1-24%) | 14/20 (48-85%) | 16/20 (58-92%) |"):
         assert said in page, said
+
+
+def test_the_second_lift_transformer_seeds_read_as_notebook_06_says():
+    from dp_lab.sim.evaluate import wilson_interval
+    from dp_lab.studies.curves import at_minutes, read_curve
+    curve = lambda name: read_curve(CURVES / f"{name}.json")
+    pts = lambda name: {p["step"]: p for p in curve(name)["points"]}
+    got = {(s, k): [pts(f"Lift_transformer_{s}_seed{k}").get(step, {}).get("successes") for step in (500, 1000, 2000, 4000)]
+           for s in ("delta", "absolute") for k in (0, 1)}
+    assert got == {("delta", 0): [7, 17, 20, 20], ("delta", 1): [9, 18, 20, None],
+                   ("absolute", 0): [13, 19, 20, 20], ("absolute", 1): [10, 18, 20, None]}
+    table = converged.grid_table(CURVES)
+    seed1 = {r["action_space"]: r for r in table["cells"] if (r["task"], r["backbone"], r["seed"]) == ("Lift", "transformer", 1)}
+    assert {s: (r["successes"], r["picked_step"], r["status"]) for s, r in seed1.items()} == {
+        "delta": (50, 2000, "rising"), "absolute": (50, 2000, "rising")}
+    for p in table["recipes"]:
+        if p["task"] == "Lift":
+            assert (p["successes"], p["episodes"]) == (100, 100)                      # all four level, two seeds each
+    apart = lambda a, b: a[1] < b[0] or b[1] < a[0]
+    for s in ("delta", "absolute"):                                                   # no step separates the seeds
+        a, b = pts(f"Lift_transformer_{s}_seed0"), pts(f"Lift_transformer_{s}_seed1")
+        assert not any(apart(a[step]["ci95"], b[step]["ci95"]) for step in b)
+    assert apart(pts("Lift_unet_absolute_seed0")[1000]["ci95"], pts("Lift_unet_absolute_seed1")[1000]["ci95"])
+    ci = lambda k, n: wilson_interval(k, n)
+    assert not apart(ci(16, 40), ci(23, 40)) and apart(ci(23, 40), ci(0, 40))
+    assert [pts(f"Lift_unet_absolute_seed{k}")[500]["successes"] for k in (0, 1)] == [0, 0]
+    four = [at_minutes(curve(f"Lift_{b}_absolute_seed{k}"), 4)["successes"] for b in ("transformer", "unet") for k in (0, 1)]
+    assert four == [2, 0, 19, 11]
+    minutes = lambda name, step: round(pts(name)[step]["train_seconds"] / 60, 1)
+    assert (minutes("Lift_transformer_delta_seed1", 1000), minutes("Lift_transformer_absolute_seed0", 1000),
+            minutes("Lift_transformer_absolute_seed1", 1000), minutes("Lift_transformer_delta_seed0", 2000)) == (8.6, 8.7, 8.7, 18.1)
+    assert curve("Lift_transformer_delta_seed1")["first_reaching"]["0.9"]["step"] == 1000
+    pct = lambda k, n: "({:.0%}–{:.0%})".format(*wilson_interval(k, n)).replace("%–", "–")
+    nb = _text(ROOT / "notebooks" / "06_design_choices.ipynb")
+    for said in ("each transformer recipe too has 100/100 over two seeds (96–100%)",
+                 f"pooled, 16/40 {pct(16, 40)} against 23/40 {pct(23, 40)}, within noise",
+                 "(23/40 against 0/40, 0–9%, apart)", "the absolute transformers had lifted 2 and 0 of the 20, the absolute U-Nets 19 and 11",
+                 "seed 1's got there at 1,000 steps, after 8.6 minutes, as both absolute runs did (8.7)"):
+        assert said in nb, said

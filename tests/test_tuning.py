@@ -104,3 +104,20 @@ def test_the_command_refuses_bad_input_in_one_line_before_any_work(tmp_path):
         r = subprocess.run([*base, *extra], capture_output=True, text=True, cwd=tmp_path)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
     assert not (tmp_path / "t.json").exists() and not (tmp_path / "outputs").exists()
+
+
+def test_the_shipped_sweep_reads_as_the_results_page_says():
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    table = tuning.tuning_table(root / "data" / "studies" / "tuning")
+    got = {(r["setting"]["lr"], r["setting"]["warmup_steps"]): [p["successes"] for p in r["points"]]
+           for r in table["settings"] if (r["task"], r["backbone"]) == ("Lift", "unet")}
+    assert got == {(1e-4, 100): [0, 0, 0, 0], (1e-4, 500): [0, 0, 0, 0], (3e-4, 100): [0, 0, 1, 9],
+                   (3e-4, 500): [0, 0, 0, 4], (1e-3, 100): [0, 0, 12, 19]}
+    rows = {(r["setting"]["lr"], r["setting"]["warmup_steps"]): r for r in table["settings"]}
+    assert rows[1e-3, 100]["preset"] and all(r["last"]["step"] == 1000 and r["last"]["episodes"] == 20 for r in rows.values())
+    assert rows[3e-4, 100]["last"]["ci95"][1] < rows[1e-3, 100]["last"]["ci95"][0]          # "apart from the preset"
+    page = " ".join((root / "docs" / "results.md").read_text().split())
+    for said in ("| 3e-4 | 100 | 0 / 0 / 1 / 9 (26-66%) |", "| 1e-3 (the preset) | 100 | 0 / 0 / 12 / 19 (76-99%) |",
+                 "3e-4 is apart from the preset (9/20 against 19/20)"):
+        assert said in page, said
