@@ -77,8 +77,8 @@ def _given_data_and_outputs(a: argparse.Namespace, overwrite: bool | None = None
     """``--data TASK=ZARR`` checked to exist, and the study's JSON and plot outputs, ready: before any work.
     ``overwrite`` (default ``--overwrite``) True for a summary the study redraws from what it holds."""
     from .. import safety
-    overwrite = a.overwrite if overwrite is None else overwrite
     from ..studies.design_grid import parse_pairs
+    overwrite = a.overwrite if overwrite is None else overwrite
     datasets = parse_pairs(a.data, "--data")
     for path in datasets.values():
         if not Path(path).exists():
@@ -247,8 +247,8 @@ def register(sub) -> None:
                    help="data: DART-style action noise (std in normalised action units) of the recorded demos")
     c.add_argument("--seeds", type=SEED, nargs="+", default=[0], help="data, regression, report: training seeds per cell; film: training seeds; tuning: the one seed")
     c.add_argument("--set", nargs="*", metavar="PART.FIELD=VALUE", help="data: config overrides for every cell")
-    c.add_argument("--work", default=None, help="data, design, report, converged: where the demos, buffers and "
-                   "runs go (default outputs/data_study, outputs/design, outputs/report, outputs/curves) "
+    c.add_argument("--work", default=None, help="data, design, report, converged, tuning: where the demos, buffers and "
+                   "runs go (default outputs/data_study, outputs/design, outputs/report, outputs/curves, outputs/tuning) "
                    "(a rerun reads back the cells that finished)")
     c.add_argument("--values", type=whole(1, 100_000), nargs="*", default=None,
                    help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
@@ -259,13 +259,14 @@ def register(sub) -> None:
     c.add_argument("--data", nargs="*", metavar="TASK=ZARR", default=[],
                    help="design: a task's replay buffer (with action_abs); default: recorded under --work/<task>")
     c.add_argument("--study-episodes", type=whole(0, 100_000), default=20,
-                   help="design: study-seed episodes per run, on which the runs to ship are picked")
+                   help="design: study-seed episodes per run, on which the runs to ship are picked; converged, "
+                   "tuning: each learning curve's episodes")
     c.add_argument("--workers", type=whole(1, 64), default=2, help="design: cells trained at once, a core each; "
                    "the other studies: processes playing episodes (the same results as one)")
     c.add_argument("--obs", choices=["lowdim", "image"], default="lowdim",
                    help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only)")
     c.add_argument("--backbones", nargs="+", choices=["unet", "transformer"], default=["unet", "transformer"],
-                   help="design: the backbones of the grid")
+                   help="design, tuning: the backbones of the grid")
     c.add_argument("--spaces", nargs="+", choices=["delta", "absolute"], default=["delta", "absolute"],
                    help="design, regression: the action spaces of the grid")
     c.add_argument("--max-steps", type=whole(1, 100_000), default=None,
