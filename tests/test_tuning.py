@@ -2,6 +2,7 @@
 backbones, named and read back, a setting trained and curved once then skipped, the table's spread, and the
 command's one-line refusals before any work."""
 
+import json
 import subprocess
 import sys
 
@@ -106,18 +107,75 @@ def test_the_command_refuses_bad_input_in_one_line_before_any_work(tmp_path):
     assert not (tmp_path / "t.json").exists() and not (tmp_path / "outputs").exists()
 
 
-def test_the_shipped_sweep_reads_as_the_results_page_says():
+def test_the_shipped_sweep_reads_as_the_results_page_and_notebook_06_say():
     from pathlib import Path
     root = Path(__file__).resolve().parents[1]
     table = tuning.tuning_table(root / "data" / "studies" / "tuning")
-    got = {(r["setting"]["lr"], r["setting"]["warmup_steps"]): [p["successes"] for p in r["points"]]
-           for r in table["settings"] if (r["task"], r["backbone"]) == ("Lift", "unet")}
-    assert got == {(1e-4, 100): [0, 0, 0, 0], (1e-4, 500): [0, 0, 0, 0], (3e-4, 100): [0, 0, 1, 9],
-                   (3e-4, 500): [0, 0, 0, 4], (1e-3, 100): [0, 0, 12, 19]}
-    rows = {(r["setting"]["lr"], r["setting"]["warmup_steps"]): r for r in table["settings"]}
-    assert rows[1e-3, 100]["preset"] and all(r["last"]["step"] == 1000 and r["last"]["episodes"] == 20 for r in rows.values())
-    assert rows[3e-4, 100]["last"]["ci95"][1] < rows[1e-3, 100]["last"]["ci95"][0]          # "apart from the preset"
+    got = {(r["backbone"], r["setting"]["lr"], r["setting"]["warmup_steps"], r["setting"].get("p_drop_attn")):
+           [p["successes"] for p in r["points"]] for r in table["settings"] if r["task"] == "Lift"}
+    assert got == {("unet", 1e-4, 100, None): [0, 0, 0, 0], ("unet", 1e-4, 500, None): [0, 0, 0, 0],
+                   ("unet", 3e-4, 100, None): [0, 0, 1, 9], ("unet", 3e-4, 500, None): [0, 0, 0, 4],
+                   ("unet", 1e-3, 100, None): [0, 0, 12, 19], ("unet", 1e-3, 500, None): [0, 0, 1, 20],
+                   ("transformer", 1e-4, 100, 0.3): [0, 1, 1, 1], ("transformer", 1e-4, 500, 0.3): [0, 0, 1, 1],
+                   ("transformer", 3e-4, 100, 0.3): [1, 0, 3, 4], ("transformer", 3e-4, 500, 0.3): [0, 0, 1, 4],
+                   ("transformer", 1e-3, 100, 0.3): [1, 2, 7, 12], ("transformer", 1e-3, 500, 0.3): [0, 1, 2, 12],
+                   ("transformer", 1e-3, 100, 0.1): [0, 3, 8, 14], ("transformer", 1e-3, 100, 0.0): [1, 4, 11, 15]}
+    rows = {(r["backbone"], r["setting"]["lr"], r["setting"]["warmup_steps"], r["setting"].get("p_drop_attn")): r
+            for r in table["settings"]}
+    assert all(r["last"]["step"] == 1000 and r["last"]["episodes"] == 20 for r in rows.values())
+    assert rows["unet", 1e-3, 100, None]["preset"] and rows["transformer", 1e-3, 100, 0.3]["preset"]
+    assert sum(r["preset"] for r in rows.values()) == 2
+    ci = {k: r["last"]["ci95"] for k, r in rows.items()}
+    apart = lambda a, b: ci[a][1] < ci[b][0] or ci[b][1] < ci[a][0]
+    u_pre, t_pre = ("unet", 1e-3, 100, None), ("transformer", 1e-3, 100, 0.3)
+    assert apart(("unet", 3e-4, 100, None), u_pre)                       # "3e-4 is apart from the U-Net's preset"
+    assert apart(("transformer", 1e-4, 100, 0.3), t_pre) and apart(("transformer", 1e-4, 500, 0.3), t_pre)
+    assert not apart(("transformer", 3e-4, 100, 0.3), t_pre) and not apart(("transformer", 3e-4, 500, 0.3), t_pre)
+    spread = {b["backbone"]: b for b in table["backbones"]}
+    assert spread["unet"]["reaching_0.9"] == 2 and spread["transformer"]["reaching_0.9"] == 0
+    assert spread["unet"]["best"].endswith("lr0.001_wu500") and spread["transformer"]["best"].endswith("_drop0")
+    assert spread["unet"]["preset_within_noise_of_best"] and spread["transformer"]["preset_within_noise_of_best"]
+    assert not apart(("unet", 1e-3, 500, None), ("transformer", 1e-3, 100, 0.0))   # the two bests: within noise
+    raw = {r["name"]: max(json.loads((root / "data" / "studies" / "tuning" / f"{r['name']}.json").read_text())["points"],
+                          key=lambda p: p["step"])["train_seconds"] for r in table["settings"]}
+    minutes = {k: round(raw[r["name"]] / 60, 1) for k, r in rows.items()}   # as the log prints them
+    u = [m for k, m in minutes.items() if k[0] == "unet"]
+    t = [m for k, m in minutes.items() if k[0] == "transformer"]
+    assert (min(u), max(u), min(t), max(t)) == (3.7, 4.6, 5.9, 9.8) and minutes["transformer", 1e-3, 100, 0.0] == 5.9
+    assert sorted(m for k, m in minutes.items() if k[0] == "transformer" and k[3] != 0.0)[0] == 7.9
     page = " ".join((root / "docs" / "results.md").read_text().split())
-    for said in ("| 3e-4 | 100 | 0 / 0 / 1 / 9 (26-66%) |", "| 1e-3 (the preset) | 100 | 0 / 0 / 12 / 19 (76-99%) |",
-                 "3e-4 is apart from the preset (9/20 against 19/20)"):
+    for said in ("| U-Net | 3e-4 | 100 | | 0 / 0 / 1 / 9 (26-66%) | 4.2 |",
+                 "| U-Net | 1e-3 (the preset) | 100 | | 0 / 0 / 12 / 19 (76-99%) | 4.4 |",
+                 "| U-Net | 1e-3 | 500 | | 0 / 0 / 1 / 20 (84-100%) | 3.7 |",
+                 "| DP-T | 1e-3 (the preset) | 100 | 0.3 | 1 / 2 / 7 / 12 (39-78%) | 9.1 |",
+                 "| DP-T | 1e-3 | 100 | 0.0 | 1 / 4 / 11 / 15 (53-89%) | 5.9 |",
+                 "3e-4 is apart from the U-Net's preset (9/20 against 19/20)",
+                 "1e-4 is apart from its preset (1/20 against 12/20) and 3e-4 (4/20, 8-42%) just within noise of it",
+                 "each preset is within noise of its backbone's best setting (U-Net 19/20 against 20/20; DP-T 12/20 "
+                 "against 15/20, dropout 0)",
+                 "the best of each are within noise of each other (20/20, 84-100%, against 15/20, 53-89%)",
+                 "5.9 to 9.8 minutes for 1,000 against 3.7 to 4.6"):
         assert said in page, said
+    nb = json.loads((root / "notebooks" / "06_design_choices.ipynb").read_text())
+    text = " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
+    for said in ("lifts the cube in 19/20 and 20/20 of the study episodes at 1,000 steps with lr 1e-3",
+                 "9/20 and 4/20 with 3e-4, and never with the paper's 1e-4",
+                 "lifts 12/20 with either warm-up at the preset's attention dropout (0.3), 14/20 at dropout 0.1 and "
+                 "15/20 (53–89%) with none, its best; with 3e-4 it lifts 4/20 and with 1e-4 1/20, apart from the "
+                 "preset's 12/20 (39–78%) only at 1e-4",
+                 "Two U-Net settings reach 90% of the study episodes within 1,000 steps, and no DP-T setting does",
+                 "the best DP-T setting is within noise of the best U-Net setting (15/20, 53–89%, against 20/20, 84–100%)",
+                 "(12, 14 and 15 of 20)", "took 5.9 to 9.8 minutes for the 1,000 steps, the U-Net's 3.7 to 4.6",
+                 "(5.9 minutes against 7.9 to 9.8)"):
+        assert said in text, said
+
+
+def test_the_shipped_sweep_summary_is_the_table_of_the_held_settings():
+    from pathlib import Path
+    studies = Path(__file__).resolve().parents[1] / "data" / "studies"
+    shipped = json.loads((studies / "tuning.json").read_text())
+    table = tuning.tuning_table(studies / "tuning")
+    assert shipped["settings"] == table["settings"] and shipped["backbones"] == table["backbones"]
+    assert shipped["command"].startswith("python -m dp_lab study tuning --tasks Lift --backbones unet transformer "
+                                         "--train-steps 1000 --study-episodes 20")
+    assert (studies / "tuning.png").stat().st_size > 20_000
