@@ -18,9 +18,12 @@ TINY = ["unet.down_dims=[16,32]", "unet.diffusion_step_embed_dim=16", "train.bat
 
 def test_a_cell_is_named_by_task_backbone_action_space_and_seed():
     assert converged.parse_cell("Stack_transformer_delta_seed0") == {
-        "task": "Stack", "backbone": "transformer", "action_space": "delta", "seed": 0}
+        "task": "Stack", "backbone": "transformer", "action_space": "delta", "objective": "epsilon", "seed": 0}
     assert converged.parse_cell("Lift_unet_absolute_seed12")["seed"] == 12
-    for bad in ("Lift_unet_delta", "Can_unet_delta_seed0", "Lift_cnn_delta_seed0", "Lift_unet_delta_seed0.json"):
+    assert converged.parse_cell("Lift_unet_delta_flow_seed2") == {
+        "task": "Lift", "backbone": "unet", "action_space": "delta", "objective": "flow", "seed": 2}
+    for bad in ("Lift_unet_delta", "Can_unet_delta_seed0", "Lift_cnn_delta_seed0", "Lift_unet_delta_seed0.json",
+                "Lift_unet_flow_delta_seed0", "Lift_unet_delta_score_seed0"):
         with pytest.raises(ValueError, match="expected <Lift|Stack>"):
             converged.parse_cell(bad)
 
@@ -42,8 +45,8 @@ def test_the_table_reads_every_held_cell_as_its_curve_and_evaluation_say():
         if r["reaches_0.9"] is not None:
             assert r["reaches_0.9"]["successes"] >= 0.9 * r["reaches_0.9"]["episodes"]
     for recipe in table["recipes"]:
-        cells = [r for r in table["cells"] if (r["task"], r["backbone"], r["action_space"]) ==
-                 (recipe["task"], recipe["backbone"], recipe["action_space"])]
+        key = ("task", "backbone", "action_space", "objective")
+        cells = [r for r in table["cells"] if [r[k] for k in key] == [recipe[k] for k in key]]
         assert recipe["successes"] == sum(r["successes"] for r in cells)
         assert recipe["episodes"] == 50 * len(cells) and sorted(recipe["seeds"]) == sorted(r["seed"] for r in cells)
         assert recipe["ci95"][0] <= recipe["success_rate"] <= recipe["ci95"][1]
@@ -74,6 +77,7 @@ def test_a_cell_trains_curves_and_evaluates_once_then_is_skipped(tmp_path, monke
     from dp_lab.policy.checkpoint import load_checkpoint
     cfg = load_checkpoint(work / "Lift_unet_delta_seed3" / "checkpoint.pt")["config"]
     assert cfg["train"]["seed"] == 3 and cfg["data"]["action_space"] == "delta" and cfg["train"]["num_steps"] == 6
+    assert cfg["model"]["objective"] == "epsilon"
 
     import dp_lab.training.loop as loop
     monkeypatch.setattr(loop, "train", lambda *a, **k: pytest.fail("a held cell was trained again"))
@@ -295,3 +299,25 @@ def test_the_second_lift_transformer_seeds_read_as_notebook_06_says():
                  f"pooled, 16/40 {pct(16, 40)} against 23/40 {pct(23, 40)}, within noise",
                  "(23/40 against 0/40, 0–9%, apart)", "the absolute transformers had lifted 2 and 0 of the 20, the absolute U-Nets 19 and 11",
                  "seed 1's got there at 1,000 steps, after 8.6 minutes, as both absolute runs did (8.7)"))
+
+
+def test_the_shipped_summary_is_the_table_of_the_held_cells():
+    shipped = json.loads((CURVES.parent / "converged.json").read_text())
+    table = converged.grid_table(CURVES)
+    assert shipped["cells"] == table["cells"] and shipped["recipes"] == table["recipes"]
+    assert shipped["command"] == "python -m dp_lab study converged --json data/studies/converged.json --plot data/studies/converged.png"
+    assert (CURVES.parent / "converged.png").stat().st_size > 20_000
+
+
+@pytest.mark.full
+def test_the_same_recipe_with_the_flow_objective_is_a_cell_and_a_recipe_of_its_own(tmp_path):
+    from dp_lab.policy.checkpoint import load_checkpoint
+    work, curves = tmp_path / "runs", tmp_path / "curves"
+    kw = dict(work=work, curves=curves, episodes=1, eval_episodes=2, workers=1, max_steps=5, overrides=TINY,
+              progress=False, log=lambda *_: None)
+    for cell in ("Lift_unet_delta_seed3", "Lift_unet_delta_flow_seed3"):
+        converged.run_cell(cell, 6, **kw)
+    flow = load_checkpoint(work / "Lift_unet_delta_flow_seed3" / "checkpoint.pt")["config"]
+    assert flow["model"]["objective"] == "flow" and flow["train"]["seed"] == 3
+    table = converged.grid_table(curves)
+    assert [(p["objective"], p["seeds"]) for p in table["recipes"]] == [("epsilon", [3]), ("flow", [3])]

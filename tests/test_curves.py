@@ -78,6 +78,25 @@ def test_a_resumed_run_drops_the_snapshots_a_killed_run_took_past_its_checkpoint
             torch.testing.assert_close(wa[k], wb[k], atol=1e-5, rtol=1e-5, msg=k)
 
 
+def test_a_run_stopped_before_its_first_checkpoint_leaves_no_folder_and_runs_again(sample_zarr, tmp_path, monkeypatch):
+    from dp_lab.policy import checkpoint as ck
+    real = ck.save_checkpoint
+
+    def stopped(path, *args, **kwargs):   # Ctrl-C as the first checkpoint (step 3) is saved, after a snapshot (2)
+        if Path(path).name == "checkpoint.pt":
+            raise KeyboardInterrupt
+        return real(path, *args, **kwargs)
+
+    out = tmp_path / "run"
+    monkeypatch.setattr(ck, "save_checkpoint", stopped)
+    with pytest.raises(KeyboardInterrupt, match="no checkpoint was written yet"):
+        train(tiny(), sample_zarr, out, progress=False)
+    assert not out.exists()
+    monkeypatch.setattr(ck, "save_checkpoint", real)
+    train(tiny(), sample_zarr, out, progress=False)    # the same command runs again
+    assert [s for s, _ in snapshots.list_snapshots(out)] == [2, 4, 6]
+
+
 def test_a_file_put_among_the_snapshots_keeps_the_run_from_being_replaced(sample_zarr, run, tmp_path):
     import shutil
 

@@ -79,13 +79,41 @@ def test_ddim_trajectory_matches_diffusers(T, schedule, pred, clip, eta):
         torch.testing.assert_close(ours, ref, atol=TOL, rtol=0)
 
 
-def test_timesteps_match_diffusers():
-    for steps in [1, 2, 5, 10, 100]:
-        ours = DDIMScheduler(num_train_timesteps=100)
-        ref = diffusers.DDIMScheduler(num_train_timesteps=100)
-        ours.set_timesteps(steps)
-        ref.set_timesteps(steps)
-        assert ours.timesteps.tolist() == ref.timesteps.tolist()
+@pytest.mark.parametrize("spacing", ["leading", "trailing"])
+def test_timesteps_match_diffusers(spacing):
+    for T in (10, 100, 1000):
+        for steps in sorted({1, 2, 3, 5, 7, 10, T // 3, T}):
+            for ours, ref in ((DDIMScheduler(num_train_timesteps=T, timestep_spacing=spacing),
+                               diffusers.DDIMScheduler(num_train_timesteps=T, timestep_spacing=spacing)),
+                              (DDPMScheduler(num_train_timesteps=T, timestep_spacing=spacing),
+                               diffusers.DDPMScheduler(num_train_timesteps=T, timestep_spacing=spacing))):
+                ours.set_timesteps(steps)
+                ref.set_timesteps(steps)
+                assert ours.timesteps.tolist() == ref.timesteps.tolist(), (T, steps)
+    one = DDIMScheduler(num_train_timesteps=100, timestep_spacing=spacing)
+    one.set_timesteps(1)   # DDIM-1: at k = 0 (leading, the reference's), or from pure noise at k = K - 1 (trailing)
+    assert one.timesteps.tolist() == ([0] if spacing == "leading" else [99])
+
+
+def test_trailing_takes_n_steps_where_diffusers_takes_one_more_at_minus_one():
+    for n in (29, 31, 58, 62, 97):   # K / n rounds down in floating point: arange gives n + 1
+        ours = DDIMScheduler(num_train_timesteps=100, timestep_spacing="trailing")
+        ref = diffusers.DDIMScheduler(num_train_timesteps=100, timestep_spacing="trailing")
+        ours.set_timesteps(n)
+        ref.set_timesteps(n)
+        assert len(ref.timesteps) == n + 1 and int(ref.timesteps[-1]) == -1
+        assert ours.timesteps.tolist() == ref.timesteps[:n].tolist() and int(ours.timesteps.min()) >= 0
+
+
+@pytest.mark.parametrize("T,schedule,pred,clip", CONFIGS[::5])
+def test_trailing_trajectories_match_diffusers(T, schedule, pred, clip):
+    kw = {**kwargs_of(T, schedule, pred, clip), "timestep_spacing": "trailing"}
+    for steps in sorted({T, max(1, T // 3), 3, 2, 1}):
+        for ours, ref, extra in ((DDIMScheduler(**kw), diffusers.DDIMScheduler(**kw), {"eta": 0.5}),
+                                 (DDPMScheduler(**kw), diffusers.DDPMScheduler(**kw), {})):
+            a = run_trajectory(ours, steps, 3, extra, True)
+            b = run_trajectory(ref, steps, 3, extra, False)
+            torch.testing.assert_close(a, b, atol=TOL, rtol=0)
 
 
 def test_explicit_noise_equals_generator_noise():
@@ -124,3 +152,5 @@ def test_bad_arguments():
         DDIMScheduler(num_train_timesteps=10).set_timesteps(11)
     with pytest.raises(ValueError, match="scheduler"):
         make_scheduler("euler")
+    with pytest.raises(ValueError, match="timestep_spacing 'linspace'"):
+        DDIMScheduler(timestep_spacing="linspace")

@@ -34,7 +34,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
                               video_episodes=a.video_episodes, sampler=a.sampler,
                               num_inference_steps=a.inference_steps, n_action_steps=a.action_steps,
                               max_steps=a.max_steps, overwrite=a.overwrite, video_size=a.video_size,
-                              workers=a.workers)
+                              workers=a.workers, timestep_spacing=a.timestep_spacing)
     lo, hi = res["ci95"]
     print(f"success {res['successes']}/{res['episodes']} = {res['success_rate']:.0%} (95% CI {lo:.0%}-{hi:.0%}), "
           f"mean length {res['mean_steps']:.0f} steps, {res['episodes_per_minute']:.1f} episodes/min")
@@ -74,7 +74,8 @@ def cmd_export(a: argparse.Namespace) -> int:
 
 def _add_episode_settings(c, workers_help: str) -> None:
     """How ``eval`` and ``curve`` play their episodes: the sampler, T_a, the episode length, processes."""
-    c.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="default: the checkpoint's config")
+    c.add_argument("--sampler", choices=["ddpm", "ddim", "euler", "heun"], default=None,
+                   help="ddpm or ddim for an epsilon policy, euler or heun for a flow one (default: the checkpoint's config)")
     c.add_argument("--inference-steps", type=whole(1, 100_000), default=None)
     c.add_argument("--action-steps", type=whole(1, 1024), default=None, help="T_a to execute per chunk (default: config)")
     c.add_argument("--max-steps", type=whole(1, 100_000), default=None)
@@ -110,6 +111,9 @@ def register(sub) -> None:
     c.add_argument("--json", default=None, help="write the results here")
     _add_episode_settings(c, workers_help="processes playing episodes, a core each "
                           "(same results as 1, seed for seed)")
+    c.add_argument("--timestep-spacing", choices=["leading", "trailing"], default=None,
+                   help="the steps DDPM and DDIM take (default: the checkpoint's config; leading is the reference's, "
+                   "trailing starts from pure noise at k = K - 1)")
     add_overwrite(c)
     c.set_defaults(func=cmd_eval)
 

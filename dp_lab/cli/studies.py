@@ -1,4 +1,8 @@
-"""``study``: the course's studies, each a JSON and a plot (:mod:`dp_lab.studies`)."""
+"""``study``: the course's studies, each a JSON and a plot (:mod:`dp_lab.studies`).
+
+Over 300 lines: every study's handler beside the one parser they share, so each flag's help and the
+code that reads it are on one page.
+"""
 
 from __future__ import annotations
 
@@ -18,12 +22,22 @@ def cmd_study(a: argparse.Namespace) -> int:
     from ..policy.checkpoint import load_policy
     if not a.plot.lower().endswith(".png"):
         raise ValueError(f"--plot {a.plot}: the plot is written as a .png")
-    own = {"data": _study_data, "film": _study_film, "design": _study_design, "converged": _study_converged,
+    own = {"data": _study_data, "film": _study_film, "toy-steps": _study_toy_steps, "design": _study_design,
+           "converged": _study_converged,
            "regression": _study_regression, "report": _study_report, "tuning": _study_tuning}   # the studies that train or read no policy
+    if a.samplers and a.which != "steps":
+        raise ValueError(f"--samplers is for study steps, not study {a.which}")
     if a.which in own:
         return own[a.which](a)
     if not a.checkpoint:
         raise ValueError(f"study {a.which} needs --checkpoint: the policy it studies")
+    if a.which == "steps" and a.samplers:
+        if a.values:
+            raise ValueError("study steps takes --samplers (SAMPLER:STEPS) or --values (DDIM step counts), not both")
+        return _study_samplers(a)
+    if len(a.checkpoint) != 1:
+        raise ValueError(f"study {a.which} takes one --checkpoint (study steps --samplers takes several)")
+    a.checkpoint = a.checkpoint[0]
     if a.which == "modes" and not a.dataset:
         raise ValueError("study modes needs --dataset: the data the regression baseline trains on")
     reads = [a.checkpoint, a.dataset]
@@ -61,6 +75,34 @@ def cmd_study(a: argparse.Namespace) -> int:
                if not isinstance(v, list) or k in ("ci95", "demo_turns", "rollout_turns")})
     print(f"json: {a.json}\nplot: {a.plot}")
     return 0
+
+
+def _study_samplers(a: argparse.Namespace) -> int:
+    from .. import safety
+    from ..studies.fewer_steps import parse_sampler, plot_steps, steps_study
+    for s in a.samplers:
+        parse_sampler(s)   # a bad sampler fails here, before work
+    json_out = safety.Output(a.json, "study", a.overwrite, reads=a.checkpoint)
+    plot_out = safety.Output(a.plot, "plot", a.overwrite, reads=a.checkpoint)
+    safety.ready(json_out, plot_out)
+    out = steps_study(a.checkpoint, a.samplers, episodes=a.episodes, seed=a.seed, workers=a.workers,
+                      work=a.work or "outputs/steps", max_steps=a.max_steps)
+    return _write_study(a, json_out, plot_out, "steps", out, plot_steps, lambda r: (
+        f"{Path(r['checkpoint']).stem:>28} {r['sampler']}-{r['num_inference_steps']:<4} {r['timestep_spacing'] or '':8}: {_rate(r)}, "
+        f"{r['latency_ms']:.1f} ms a chunk, {r['episodes_per_minute']:.1f} episodes/min"), rows="rows")
+
+
+def _study_toy_steps(a: argparse.Namespace) -> int:
+    from .. import FAST, safety
+    from ..studies.toy_steps import plot_toy_steps, toy_steps_study
+    if len(a.seeds) != 1:
+        raise ValueError(f"study toy-steps --seeds {' '.join(map(str, a.seeds))}: it trains with one seed")
+    json_out = safety.Output(a.json, "study", a.overwrite)
+    plot_out = safety.Output(a.plot, "plot", a.overwrite)
+    safety.ready(json_out, plot_out)
+    return _write_study(a, json_out, plot_out, "toy-steps", toy_steps_study(fast=FAST, seed=a.seeds[0]), plot_toy_steps,
+                        lambda r: f"{r['model']:>8} {r['sampler']}-{r['steps']:<4}: left {r['left']:.0%}, right "
+                        f"{r['right']:.0%}, hit {r['hit']:.0%}; straightness {r['straightness']:.2f}", rows="rows")
 
 
 def _study_film(a: argparse.Namespace) -> int:
@@ -223,6 +265,9 @@ def register(sub) -> None:
                     "each policy on the evaluation seeds (dp_lab.studies.data_scaling). horizon, steps and modes use the study "
                     "seeds (from 2,000,000), apart from training and evaluation seeds. film: notebook 01's toy with "
                     "FiLM and with the bias alone, for each --seeds (dp_lab.studies.toy_film; DP_LAB_FAST=1 shortens it). "
+                    "toy-steps: the toy's DDPM, DDIM, flow and reflow samplers, their sides and straightness, with the "
+                    "one --seeds (dp_lab.studies.toy_steps). steps --samplers: each --checkpoint with each sampler of "
+                    "its objective on the evaluation seeds, and its latency (dp_lab.studies.fewer_steps). "
                     "design: unet and transformer x delta and absolute actions, each cell trained for the same "
                     "--budget seconds of one core, for each --seeds (dp_lab.studies.design_grid). converged: each "
                     "--cells trained --train-steps with snapshots, its learning curve on --study-episodes, its pick "
@@ -233,12 +278,17 @@ def register(sub) -> None:
                     "expert, trained on the report's budget or the course's (dp_lab.studies.report). tuning: the "
                     "same lr x warm-up sweep (and DP-T's attention dropout) for each --backbones on each --tasks, "
                     "--train-steps a setting, read on --study-episodes; held settings skipped (dp_lab.studies.tuning).")
-    c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film", "design", "converged",
+    c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film", "toy-steps", "design", "converged",
                                           "regression", "report", "tuning"])
-    c.add_argument("--checkpoint", default=None, help="horizon, steps, modes: the policy studied")
+    c.add_argument("--checkpoint", nargs="+", default=None, help="horizon, steps, modes: the policy studied; "
+                   "steps --samplers: each policy compared")
+    c.add_argument("--samplers", nargs="+", metavar="SAMPLER:STEPS", default=None,
+                   help="steps: compare each --checkpoint with each of these that samples its objective, e.g. "
+                   "ddpm:100 ddim:10 euler:1, on --episodes from --seed (default: the evaluation seeds), kept in "
+                   "--work (default outputs/steps) (dp_lab.studies.fewer_steps)")
     c.add_argument("--episodes", type=whole(1, 100_000), default=20, help="episodes per setting")
     c.add_argument("--seed", type=SEED, default=None, help="first episode seed (default: the study seeds "
-                   "from 2,000,000; data: the "
+                   "from 2,000,000; data, steps --samplers: the "
                    "evaluation seeds, from 1,000,000)")
     c.add_argument("--config", default="lift_lowdim", help="data: the preset trained in every cell")
     c.add_argument("--demos", type=whole(1, 100_000), nargs="+", default=None,

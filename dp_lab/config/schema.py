@@ -2,10 +2,12 @@
 
 A run is described by one :class:`Config` made of these parts:
 
-* :class:`ModelConfig`     which denoising network: the CNN (``"unet"``) or the transformer;
+* :class:`ModelConfig`     which denoising network (the CNN ``"unet"`` or the transformer) and objective;
 * :class:`UnetConfig`      the ConditionalUnet1D's size;
 * :class:`TransformerConfig` the TransformerForDiffusion's size, dropout and weight decay;
-* :class:`SchedulerConfig` the noise schedule and how to sample at evaluation;
+* :class:`SchedulerConfig` the noise schedule and how to sample at evaluation (objective "epsilon");
+* :class:`FlowConfig`      flow matching's time scale and integrator (objective "flow");
+* :class:`TeacherConfig`   a trained policy whose noise-to-chunk map a flow student learns (reflow);
 * :class:`HorizonConfig`   T_o, T_p, T_a (see the timeline below);
 * :class:`TrainConfig`     the optimiser, EMA and loop settings;
 * :class:`ObsConfig`       which observations the policy sees, and its image encoder;
@@ -17,7 +19,7 @@ and ``true``, a list of keys refuses a bare string), then its range, with a sane
 Configs read from ``--set`` (:func:`~dp_lab.config.overrides.with_overrides`) and from checkpoints go through the same checks.
 ``Config.to_dict()`` gives plain data (what checkpoints store) and ``Config.from_dict`` reads it back;
 ``replace(cfg, train=...)`` adjusts one. The named recipes are in :mod:`dp_lab.config.presets`.
-Over 300 lines: the eight parts of a run, each field with its meaning and its range, on one page.
+Over 300 lines: the ten parts of a run, each field with its meaning and its range, on one page.
 
 The horizons, at time step t (``o`` observed, ``a`` executed, ``p`` predicted)::
 
@@ -34,14 +36,19 @@ import typing
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from ..core.schedulers import BETA_SCHEDULES, PREDICTION_TYPES
+from ..core.flow import FLOW_INTEGRATORS
+from ..core.schedulers import BETA_SCHEDULES, PREDICTION_TYPES, TIMESTEP_SPACINGS
 from .checks import at_most, check_types, require
 
-__all__ = ["ModelConfig", "TransformerConfig", "UnetConfig", "SchedulerConfig", "HorizonConfig", "TrainConfig",
-           "ObsConfig", "DataConfig", "Config", "BACKBONES", "ACTION_SPACES", "ABSOLUTE_ROT_DIMS", "replace"]
+__all__ = ["ModelConfig", "TransformerConfig", "UnetConfig", "SchedulerConfig", "FlowConfig", "TeacherConfig",
+           "HorizonConfig", "TrainConfig", "ObsConfig", "DataConfig", "Config", "BACKBONES", "OBJECTIVES",
+           "ACTION_SPACES", "ABSOLUTE_ROT_DIMS", "replace"]
 
 
 BACKBONES = ("unet", "transformer")
+# What the network learns: "epsilon", DDPM's noising chain (SchedulerConfig; its prediction_type may
+# also be "sample" or "v_prediction"), or "flow", a velocity on straight paths (FlowConfig, dp_lab.core.flow).
+OBJECTIVES = ("epsilon", "flow")
 # What the policy's actions command (DataConfig.action_space), and where a replay buffer keeps them:
 #   "delta":    OSC deltas (7,) [dx, dy, dz, dax, day, daz, gripper] in [-1, 1], buffer key "action";
 #   "absolute": OSC goals (10,) [x, y, z, rotation 6D (6), gripper] in the robot base frame, buffer key
@@ -55,10 +62,13 @@ ABSOLUTE_ROT_DIMS = (3, 9)
 @dataclass(frozen=True)
 class ModelConfig:
     backbone: str = "unet"     # the denoising network: "unet" (ConditionalUnet1D) or "transformer" (DP-T)
+    objective: str = "epsilon"  # "epsilon" (DDPM, SchedulerConfig) or "flow" (flow matching, FlowConfig);
+                                # checkpoints from before it read as "epsilon"
 
     def __post_init__(self):
         check_types(self)
         require(self.backbone in BACKBONES, "ModelConfig.backbone", f"{self.backbone!r} is not one of {BACKBONES}")
+        require(self.objective in OBJECTIVES, "ModelConfig.objective", f"{self.objective!r} is not one of {OBJECTIVES}")
 
 
 @dataclass(frozen=True)
@@ -123,6 +133,8 @@ class SchedulerConfig:
     sampler: str = "ddim"                      # "ddpm" or "ddim" at evaluation
     num_inference_steps: int = 10              # reverse steps at evaluation
     eta: float = 0.0                           # DDIM noise (0 = deterministic)
+    timestep_spacing: str = "leading"          # the steps n < K take: "leading" 0, r, 2r, ... (the reference's)
+                                               # or "trailing" K-1, K-1-r, ... (dp_lab.core.schedulers)
 
     def __post_init__(self):
         check_types(self)
@@ -137,11 +149,45 @@ class SchedulerConfig:
         require(1 <= self.num_inference_steps <= self.num_train_timesteps,
                  "SchedulerConfig.num_inference_steps", f"must be in [1, {self.num_train_timesteps}]")
         require(self.eta >= 0, "SchedulerConfig.eta", "must be >= 0")
+        require(self.timestep_spacing in TIMESTEP_SPACINGS, "SchedulerConfig.timestep_spacing",
+                f"{self.timestep_spacing!r} is not one of {TIMESTEP_SPACINGS}")
 
     def scheduler_kwargs(self) -> dict:
         return dict(num_train_timesteps=self.num_train_timesteps, beta_schedule=self.beta_schedule,
                     prediction_type=self.prediction_type, clip_sample=self.clip_sample,
-                    clip_sample_range=self.clip_sample_range)
+                    clip_sample_range=self.clip_sample_range, timestep_spacing=self.timestep_spacing)
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    time_scale: float = 100.0     # the network's step input is (1 - t) * time_scale: DDPM's k, 100 at noise, 0 at data
+    integrator: str = "euler"     # "euler" (one network call a step) or "heun" (two) at evaluation
+    num_inference_steps: int = 10  # integration steps at evaluation
+    clip_sample: bool = True      # clip the sampled chunk to [-1, 1], the normalised data range
+
+    def __post_init__(self):
+        check_types(self)
+        at_most(self, {"time_scale": 1e6, "num_inference_steps": 100_000})
+        require(self.time_scale > 0, "FlowConfig.time_scale", "must be positive")
+        require(self.integrator in FLOW_INTEGRATORS, "FlowConfig.integrator",
+                f"{self.integrator!r} is not one of {FLOW_INTEGRATORS}")
+        require(self.num_inference_steps >= 1, "FlowConfig.num_inference_steps", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    checkpoint: str = ""          # a trained policy: the run (objective "flow") learns its couplings, reflow; "": none
+    sampler: str = "ddim"         # how the teacher turns each noise into its chunk, deterministically:
+                                  # "ddim" (at eta 0) for an epsilon teacher, "euler" or "heun" for a flow one
+    num_inference_steps: int = 10  # the teacher's steps for each chunk
+    init_from_teacher: bool = True  # start the student from the teacher's network weights (the same backbone)
+
+    def __post_init__(self):
+        check_types(self)
+        at_most(self, {"num_inference_steps": 100_000})
+        require(self.sampler in ("ddim", *FLOW_INTEGRATORS), "TeacherConfig.sampler",
+                f"{self.sampler!r} is not a deterministic sampler: ddim, {', '.join(FLOW_INTEGRATORS)}")
+        require(self.num_inference_steps >= 1, "TeacherConfig.num_inference_steps", "must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -267,6 +313,8 @@ class Config:
     unet: UnetConfig = field(default_factory=UnetConfig)
     transformer: TransformerConfig = field(default_factory=TransformerConfig)
     scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
+    flow: FlowConfig = field(default_factory=FlowConfig)
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
@@ -280,6 +328,8 @@ class Config:
                 require(isinstance(getattr(self, f.name), hints[f.name]), f"Config.{f.name}",
                          f"must be a {hints[f.name].__name__}, got {getattr(self, f.name)!r}")
         check_types(self)
+        require(not self.teacher.checkpoint or self.model.objective == "flow", "Config.teacher",
+                "a student learns its teacher's couplings as a flow: set model.objective=flow")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict of str/int/float/bool/list, safe for ``torch.load(weights_only=True)``."""
@@ -294,7 +344,7 @@ class Config:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Config":
         parts = {"model": ModelConfig, "unet": UnetConfig, "transformer": TransformerConfig,
-                 "scheduler": SchedulerConfig, "horizon": HorizonConfig, "train": TrainConfig,
+                 "scheduler": SchedulerConfig, "flow": FlowConfig, "teacher": TeacherConfig, "horizon": HorizonConfig, "train": TrainConfig,
                  "obs": ObsConfig, "data": DataConfig}
         kwargs = {}
         for key, value in d.items():

@@ -8,7 +8,17 @@ A scheduler knows nothing of the network. It holds the noise schedule and does t
 
 The denoising loop is written where it is used (``DiffusionPolicy.predict_action``, the toy), as in
 diffusers. Argument names and defaults follow diffusers' ``DDPMScheduler`` and ``DDIMScheduler``
-("leading" timestep spacing, ``steps_offset=0``), and the tests check every trajectory against them.
+("leading" timestep spacing by default, as the reference uses, or "trailing"; ``steps_offset=0``),
+and the tests check every trajectory against them.
+
+Spacing matters at few steps. "Leading" picks k = 0, r, 2r, ... (r = K // n): its one step of
+DDIM-1 is taken at k = 0, where the network reads its input as a nearly clean chunk, so from pure
+noise it returns that noise, clipped. "Trailing" picks K - 1, K - 1 - r, ... (rounded, for r = K / n): DDIM-1
+starts at k = K - 1 and returns the network's estimate of the chunk from noise alone (Lin et al.
+2024, "Common diffusion noise schedules and sample steps are flawed"), though with the cosine
+schedule abar_{K-1} is near 0 and that estimate divides the network's error by sqrt(abar_{K-1}).
+As in diffusers, DDIM steps from k to k - K // n even where the trailing steps are not K // n apart
+(n not dividing K); DDPM steps to the next chosen step.
 
 Notation: beta_k the noise schedule, alpha_k = 1 - beta_k, abar_k = prod_{s<=k} alpha_s.
 Equation numbers refer to the DDPM paper (arXiv 2006.11239) unless marked DDIM (arXiv 2010.02502).
@@ -25,6 +35,7 @@ __all__ = ["DDPMScheduler", "DDIMScheduler", "SchedulerOutput", "make_betas", "m
 
 BETA_SCHEDULES = ("linear", "squaredcos_cap_v2")
 PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")
+TIMESTEP_SPACINGS = ("leading", "trailing")
 
 
 class SchedulerOutput(NamedTuple):
@@ -64,9 +75,12 @@ def randn(shape, generator: torch.Generator | None, like: torch.Tensor) -> torch
 class _Scheduler:
     def __init__(self, num_train_timesteps: int = 100, beta_start: float = 1e-4, beta_end: float = 2e-2,
                  beta_schedule: str = "squaredcos_cap_v2", prediction_type: str = "epsilon",
-                 clip_sample: bool = True, clip_sample_range: float = 1.0):
+                 clip_sample: bool = True, clip_sample_range: float = 1.0, timestep_spacing: str = "leading"):
         if prediction_type not in PREDICTION_TYPES:
             raise ValueError(f"unknown prediction_type {prediction_type!r}; choose one of {PREDICTION_TYPES}")
+        if timestep_spacing not in TIMESTEP_SPACINGS:
+            raise ValueError(f"unknown timestep_spacing {timestep_spacing!r}; choose one of {TIMESTEP_SPACINGS}")
+        self.timestep_spacing = timestep_spacing
         if clip_sample_range <= 0:
             raise ValueError(f"clip_sample_range must be positive, got {clip_sample_range}")
         self.num_train_timesteps = num_train_timesteps
@@ -104,11 +118,19 @@ class _Scheduler:
 
     # -- reverse process -------------------------------------------------------------------
     def set_timesteps(self, num_inference_steps: int) -> None:
-        """Choose ``num_inference_steps`` evenly spaced steps, "leading" spacing, high to low."""
+        """Choose ``num_inference_steps`` evenly spaced steps, high to low, with the scheduler's spacing."""
         if not 1 <= num_inference_steps <= self.num_train_timesteps:
             raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], "
                              f"got {num_inference_steps}")
         self.num_inference_steps = num_inference_steps
+        if self.timestep_spacing == "trailing":   # K - 1 down, by K / n, rounded (as diffusers)
+            import numpy as np
+            ratio = self.num_train_timesteps / num_inference_steps
+            steps = np.round(np.arange(self.num_train_timesteps, 0, -ratio)).astype(np.int64) - 1
+            # where K / n rounds down in floating point, arange gives one more, a step at -1 (diffusers
+            # takes it: n = 29, 31, 58, 62, 97 at K = 100); n steps are n steps
+            self.timesteps = torch.from_numpy(steps[:num_inference_steps])
+            return
         ratio = self.num_train_timesteps // num_inference_steps
         self.timesteps = torch.arange(num_inference_steps - 1, -1, -1) * ratio
 
@@ -154,6 +176,15 @@ class DDPMScheduler(_Scheduler):
         if variance_type not in ("fixed_small", "fixed_small_log", "fixed_large"):
             raise ValueError(f"unknown variance_type {variance_type!r}")
         self.variance_type = variance_type
+
+    def previous_timestep(self, t: int) -> int:
+        """The next chosen step below ``t`` (-1 after the last), as diffusers' DDPM: with "trailing"
+        spacing the chosen steps are not always K // n apart (DDIM still steps by K // n, as diffusers')."""
+        chosen = self.timesteps.tolist()
+        if t not in chosen:
+            return super().previous_timestep(t)
+        i = chosen.index(t)
+        return chosen[i + 1] if i + 1 < len(chosen) else -1
 
     def step(self, model_output: torch.Tensor, timestep: int | torch.Tensor, sample: torch.Tensor,
              generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> SchedulerOutput:

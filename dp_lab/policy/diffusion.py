@@ -17,6 +17,12 @@ Training (the loss the summer report quotes, DDPM Eq. 14)::
 
 Sampling: A_K ~ N(0, I), then ``A_{k-1} = scheduler.step(eps_theta(A_k, k, cond), k, A_k)``.
 
+With ``objective="flow"`` the same network learns a velocity instead (flow matching, :mod:`dp_lab.core.flow`)::
+
+    t ~ U[0, 1),  A_t = t A_0 + (1 - t) eps,  L = || (A_0 - eps) - v_theta(A_t, (1 - t) * time_scale, cond) ||^2
+
+and sampling integrates dA/dt = v_theta from A ~ N(0, I) at t = 0 to t = 1 (Euler or Heun, N steps).
+
 The network eps_theta is the CNN (``backbone="unet"``, :class:`~dp_lab.nets.unet1d.ConditionalUnet1D`,
 conditioned through FiLM on the flat cond) or the transformer (``backbone="transformer"``,
 :class:`~dp_lab.nets.transformer.TransformerForDiffusion`, which reads cond as T_o tokens of
@@ -29,10 +35,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..config import BACKBONES, SchedulerConfig, TransformerConfig, UnetConfig
+from ..config import BACKBONES, OBJECTIVES, FlowConfig, SchedulerConfig, TransformerConfig, UnetConfig
+from ..core.flow import FLOW_INTEGRATORS, flow_path, flow_target, flow_times, integrate
 from ..nets.transformer import TransformerForDiffusion
 from ..nets.unet1d import ConditionalUnet1D
-from ..core.schedulers import DDPMScheduler, make_scheduler, randn
+from ..core.schedulers import TIMESTEP_SPACINGS, DDPMScheduler, make_scheduler, randn
 
 __all__ = ["ConditionalDiffusion"]
 
@@ -40,10 +47,13 @@ __all__ = ["ConditionalDiffusion"]
 class ConditionalDiffusion(nn.Module):
     def __init__(self, action_dim: int, cond_dim: int, horizon: int,
                  unet: UnetConfig = UnetConfig(), scheduler: SchedulerConfig = SchedulerConfig(),
-                 backbone: str = "unet", transformer: TransformerConfig = TransformerConfig(), n_obs_steps: int = 1):
+                 backbone: str = "unet", transformer: TransformerConfig = TransformerConfig(), n_obs_steps: int = 1,
+                 objective: str = "epsilon", flow: FlowConfig = FlowConfig()):
         super().__init__()
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective {objective!r} is not one of {OBJECTIVES}")
         self.action_dim, self.cond_dim, self.horizon = action_dim, cond_dim, horizon
-        self.scheduler_config = scheduler
+        self.scheduler_config, self.objective, self.flow_config = scheduler, objective, flow
         self.backbone, self.transformer_config = backbone, transformer
         if backbone == "unet":
             self.net = ConditionalUnet1D(
@@ -60,6 +70,31 @@ class ConditionalDiffusion(nn.Module):
         else:
             raise ValueError(f"backbone {backbone!r} is not one of {BACKBONES}")
         self.noise_scheduler = DDPMScheduler(**scheduler.scheduler_kwargs())
+
+    def inference_settings(self, sampler: str | None = None, num_inference_steps: int | None = None) -> tuple[str, int]:
+        """(sampler, steps) a sample draws with, from the arguments or the config; refused in one line if
+        the sampler is not one of this objective's."""
+        cfg = self.flow_config if self.objective == "flow" else self.scheduler_config
+        sampler = sampler or (cfg.integrator if self.objective == "flow" else cfg.sampler)
+        known = FLOW_INTEGRATORS if self.objective == "flow" else ("ddpm", "ddim")
+        if sampler not in known:
+            raise ValueError(f"sampler {sampler!r} does not sample the {self.objective} objective; choose one of {known}")
+        steps = int(num_inference_steps or cfg.num_inference_steps)
+        most = 100_000 if self.objective == "flow" else self.scheduler_config.num_train_timesteps
+        if not 1 <= steps <= most:
+            raise ValueError(f"num_inference_steps must be in [1, {most}] for this policy, got {steps}")
+        return sampler, steps
+
+    def spacing(self, timestep_spacing: str | None = None) -> str | None:
+        """The DDPM/DDIM step spacing a sample uses (None for a flow policy); refused in one line if unknown."""
+        if self.objective == "flow":
+            if timestep_spacing is not None:
+                raise ValueError("timestep_spacing is DDPM's and DDIM's; a flow policy's steps are always equal")
+            return None
+        spacing = timestep_spacing or self.scheduler_config.timestep_spacing
+        if spacing not in TIMESTEP_SPACINGS:
+            raise ValueError(f"timestep_spacing {spacing!r} is not one of {TIMESTEP_SPACINGS}")
+        return spacing
 
     def optim_groups(self, weight_decay: float) -> list[dict]:
         """AdamW parameter groups: the U-Net decays all its weights by ``weight_decay``; the transformer
@@ -78,11 +113,16 @@ class ConditionalDiffusion(nn.Module):
 
     def compute_loss(self, action: torch.Tensor, cond: torch.Tensor, noise: torch.Tensor | None = None,
                      timesteps: torch.Tensor | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
-        """The denoising loss for a batch; ``noise`` and ``timesteps`` may be injected for tests."""
+        """The denoising loss for a batch; ``noise`` and ``timesteps`` may be injected for tests (for
+        ``objective="flow"``, timesteps are the path's t in [0, 1])."""
         self._check(action, cond)
         b = action.shape[0]
         if noise is None:
             noise = randn(action.shape, generator, like=action)
+        if self.objective == "flow":
+            t = flow_times(b, generator, like=action) if timesteps is None else timesteps.to(action.device)
+            pred = self.net(flow_path(action, noise, t), (1 - t) * self.flow_config.time_scale, cond)
+            return F.mse_loss(pred.float(), flow_target(action, noise).float())
         if timesteps is None:   # drawn where the generator lives, like the noise (see schedulers.randn)
             timesteps = torch.randint(0, self.noise_scheduler.num_train_timesteps, (b,), generator=generator,
                                       device=generator.device if generator is not None else action.device)
@@ -95,22 +135,29 @@ class ConditionalDiffusion(nn.Module):
     @torch.no_grad()
     def sample(self, cond: torch.Tensor, sampler: str | None = None, num_inference_steps: int | None = None,
                eta: float | None = None, generator: torch.Generator | None = None,
-               noise: torch.Tensor | None = None, return_path: bool = False):
+               noise: torch.Tensor | None = None, return_path: bool = False, timestep_spacing: str | None = None):
         """Draw action chunks (B, T_p, D_a) for cond (B, D_cond).
 
-        ``sampler``, ``num_inference_steps`` and ``eta`` default to the SchedulerConfig's.
+        ``sampler`` ("ddpm" or "ddim"; for the flow objective "euler" or "heun"), ``num_inference_steps``
+        ``eta`` and ``timestep_spacing`` (DDPM's and DDIM's) default to the SchedulerConfig's, or the FlowConfig's.
         With ``return_path=True`` it also returns the (steps + 1, B, T_p, D_a) path of the samples,
         from pure noise to the result.
         """
         self._check(None, cond)
-        cfg = self.scheduler_config
-        sampler = sampler or cfg.sampler
-        steps = num_inference_steps or cfg.num_inference_steps
-        eta = cfg.eta if eta is None else eta
-        sched = make_scheduler(sampler, **cfg.scheduler_kwargs())
-        sched.set_timesteps(steps)
+        sampler, steps = self.inference_settings(sampler, num_inference_steps)
+        spacing = self.spacing(timestep_spacing)
         shape = (cond.shape[0], self.horizon, self.action_dim)
         x = noise if noise is not None else randn(shape, generator, like=cond)
+        if self.objective == "flow":
+            scale = self.flow_config.time_scale
+            out = integrate(lambda a, t: self.net(a, (1 - t) * scale, cond), x, steps, sampler, return_path)
+            if not self.flow_config.clip_sample:
+                return out
+            return (out[0].clamp(-1, 1), out[1]) if return_path else out.clamp(-1, 1)
+        cfg = self.scheduler_config
+        eta = cfg.eta if eta is None else eta
+        sched = make_scheduler(sampler, **(cfg.scheduler_kwargs() | {"timestep_spacing": spacing}))
+        sched.set_timesteps(steps)
         path = [x]
         extra = {"eta": eta} if sampler == "ddim" else {}
         for t in sched.timesteps.tolist():

@@ -1,7 +1,7 @@
 """DiffusionPolicy: observations in, action chunks out (Chi et al. 2023; the CNN or the transformer).
 
     obs {key: (B, T_o, ...)}  --normalise low-dim / encode images-->  cond (B, T_o * D_feat)
-    cond --ConditionalDiffusion (U-Net or transformer + DDPM/DDIM)-->  normalised chunk (B, T_p, D_a)  --unnormalise-->
+    cond --ConditionalDiffusion (U-Net or transformer; DDPM/DDIM or flow)-->  normalised chunk (B, T_p, D_a)  --unnormalise-->
     action_pred (B, T_p, D_a);  action = action_pred[:, T_o - 1 : T_o - 1 + T_a]
 
 The executed actions start at the last observed step (index T_o - 1 of the window), as in the
@@ -21,6 +21,7 @@ from ..config import ABSOLUTE_ROT_DIMS, Config
 from .diffusion import ConditionalDiffusion
 from ..nets.vision import ImageEncoder
 from ..core.normalize import MinMaxNormalizer
+from ..core.schedulers import randn
 
 __all__ = ["DiffusionPolicy"]
 
@@ -48,7 +49,8 @@ class DiffusionPolicy(nn.Module):
         feat = sum(int(self.shapes[k]) for k in cfg.obs.lowdim_keys) + cfg.obs.image_feature_dim * len(cfg.obs.image_keys)
         self.diffusion = ConditionalDiffusion(self.action_dim, feat * self.n_obs_steps, self.horizon,
                                               cfg.unet, cfg.scheduler, backbone=cfg.model.backbone,
-                                              transformer=cfg.transformer, n_obs_steps=self.n_obs_steps)
+                                              transformer=cfg.transformer, n_obs_steps=self.n_obs_steps,
+                                              objective=cfg.model.objective, flow=cfg.flow)
 
     def optim_groups(self, weight_decay: float) -> list[dict]:
         """AdamW groups. The U-Net policy: one group, every parameter in module order (as before the
@@ -101,21 +103,34 @@ class DiffusionPolicy(nn.Module):
         return torch.cat(parts, dim=-1).reshape(b, -1)
 
     # -- training --------------------------------------------------------------------------
-    def compute_loss(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
-        """batch = {"obs": {key: (B, T_o, ...)}, "action": (B, T_p, D_a)} -> the denoising loss."""
+    def compute_loss(self, batch: dict, generator: torch.Generator | None = None,
+                     teacher: "DiffusionPolicy | None" = None) -> torch.Tensor:
+        """batch = {"obs": {key: (B, T_o, ...)}, "action": (B, T_p, D_a)} -> the denoising loss.
+
+        With a ``teacher`` (reflow, :mod:`dp_lab.training.teacher`) the demo's actions are replaced by
+        the teacher's chunk for the same observation from the same noise, so the flow learns the
+        teacher's noise-to-chunk map, a coupling whose straight paths cross less than the demos'."""
         action = batch["action"]
         if action.shape[1:] != (self.horizon, self.action_dim):
             raise ValueError(f"batch action is {tuple(action.shape)}, the policy predicts (B, {self.horizon}, "
                              f"{self.action_dim})")
         cond = self.encode_obs(batch["obs"], generator=generator)
-        return self.diffusion.compute_loss(self.normalizers["action"].normalize(action), cond, generator=generator)
+        noise = None
+        if teacher is not None:
+            noise = randn(action.shape, generator, like=action)
+            action = teacher.predict_action(batch["obs"], noise=noise)["action_pred"].to(action.dtype)
+        return self.diffusion.compute_loss(self.normalizers["action"].normalize(action), cond, noise=noise,
+                                           generator=generator)
 
     forward = compute_loss  # DistributedDataParallel wraps forward()
 
     # -- inference -------------------------------------------------------------------------
     def configure_inference(self, sampler: str | None = None, num_inference_steps: int | None = None,
-                            n_action_steps: int | None = None) -> "DiffusionPolicy":
-        """Change how the policy samples and acts at evaluation (training is unaffected)."""
+                            n_action_steps: int | None = None, timestep_spacing: str | None = None) -> "DiffusionPolicy":
+        """Change how the policy samples and acts at evaluation (training is unaffected); a setting it
+        can't use is refused before any is changed."""
+        self.diffusion.inference_settings(sampler, num_inference_steps)   # a sampler of another objective: refused
+        spacing = self.diffusion.spacing(timestep_spacing) if timestep_spacing is not None else None
         if n_action_steps is not None:
             limit = self.horizon - self.n_obs_steps + 1
             if not 1 <= n_action_steps <= limit:
@@ -125,21 +140,30 @@ class DiffusionPolicy(nn.Module):
             self._sampler = sampler
         if num_inference_steps is not None:
             self._inference_steps = int(num_inference_steps)
+        if spacing is not None:
+            self._spacing = spacing
         return self
+
+    def inference_settings(self) -> tuple[str, int]:
+        """(sampler, steps) the policy samples with now: configure_inference's, else its config's."""
+        return self.diffusion.inference_settings(getattr(self, "_sampler", None), getattr(self, "_inference_steps", None))
 
     def reset(self) -> None:
         """No state to clear: the rollout keeps the observation history."""
 
     @torch.no_grad()
     def predict_action(self, obs: dict, generator: torch.Generator | None = None, sampler: str | None = None,
-                       num_inference_steps: int | None = None) -> dict[str, torch.Tensor]:
-        """obs {key: (B, T_o, ...)} -> {"action": (B, T_a, D_a), "action_pred": (B, T_p, D_a)}, env units."""
+                       num_inference_steps: int | None = None, noise: torch.Tensor | None = None,
+                       timestep_spacing: str | None = None) -> dict[str, torch.Tensor]:
+        """obs {key: (B, T_o, ...)} -> {"action": (B, T_a, D_a), "action_pred": (B, T_p, D_a)}, env units.
+        ``noise`` (B, T_p, D_a): the starting noise, in place of a draw."""
         device = next(self.parameters()).device
         obs = {k: torch.as_tensor(v).to(device) for k, v in obs.items()}
         cond = self.encode_obs(obs)
         chunk = self.diffusion.sample(cond, sampler=sampler or getattr(self, "_sampler", None),
                                       num_inference_steps=num_inference_steps or getattr(self, "_inference_steps", None),
-                                      generator=generator)
+                                      generator=generator, noise=noise,
+                                      timestep_spacing=timestep_spacing or getattr(self, "_spacing", None))
         action_pred = self.normalizers["action"].unnormalize(chunk)
         start = self.n_obs_steps - 1
         return {"action": action_pred[:, start:start + self.n_action_steps], "action_pred": action_pred}

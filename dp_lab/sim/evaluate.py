@@ -213,7 +213,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
                         sampler: str | None = None, num_inference_steps: int | None = None,
                         n_action_steps: int | None = None, max_steps: int | None = None,
                         progress: bool = True, overwrite: bool = False, video_size: int | None = None,
-                        workers: int = 1) -> dict:
+                        workers: int = 1, timestep_spacing: str | None = None) -> dict:
     """Evaluate ``checkpoint``'s EMA policy; returns the JSON-ready result (videos written, not returned).
 
     ``video`` (.mp4) and ``json_path`` are checked before any episode runs; they replace existing
@@ -245,7 +245,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     safety.ready(vid_out, json_out)
     policy = load_policy(checkpoint)
     policy.configure_inference(sampler=sampler, num_inference_steps=num_inference_steps,
-                               n_action_steps=n_action_steps)
+                               n_action_steps=n_action_steps, timestep_spacing=timestep_spacing)
     cfg = policy.cfg
     seed = EVAL_SEEDS_START if seed is None else seed
     n_video = min(video_episodes, episodes) if video else 0
@@ -256,11 +256,11 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     if video:
         save_video(res, vid_out)
     out = without_videos(res)
-    out.update(checkpoint=str(checkpoint), config=cfg.name,
-               sampler=getattr(policy, "_sampler", None) or cfg.scheduler.sampler,
-               num_inference_steps=getattr(policy, "_inference_steps", None) or cfg.scheduler.num_inference_steps,
-               n_action_steps=policy.n_action_steps, workers=workers, machine=f"{cpu_kind()}, {platform.machine()}, "
-               f"{os.cpu_count()} CPUs, torch {torch.__version__}")
+    sampler, steps = policy.inference_settings()
+    out.update(checkpoint=str(checkpoint), config=cfg.name, objective=cfg.model.objective, sampler=sampler,
+               num_inference_steps=steps, timestep_spacing=policy.diffusion.spacing(getattr(policy, "_spacing", None)),
+               n_action_steps=policy.n_action_steps, workers=workers,
+               machine=f"{cpu_kind()}, {platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}")
     if json_out:
         safety.write_json(json_out, out)
     return out

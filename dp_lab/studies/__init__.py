@@ -3,7 +3,8 @@
 the MSE-regression baseline (:mod:`.regression`), data scaling and the report's failure (03,
 :mod:`.data_scaling`, :mod:`.report`), T_a, DDIM steps and modes (04, :mod:`.inference`), the design
 grid, its measures, the grid at convergence and its equal-tuning sweep (06, :mod:`.design_grid`,
-:mod:`.measures`, :mod:`.converged`, :mod:`.tuning`), learning curves (:mod:`.curves`), and the plots the notebooks share (:mod:`.viz`).
+:mod:`.measures`, :mod:`.converged`, :mod:`.tuning`), the samplers side by side (08, :mod:`.toy_steps`,
+:mod:`.fewer_steps`), learning curves (:mod:`.curves`), and the plots the notebooks share (:mod:`.viz`).
 
 Owns: every comparison the course states, and the plot it is read from.
 May import: every part below it (training, data, sim, robots, policy, nets, config, core, safety, runtime).

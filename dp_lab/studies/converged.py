@@ -33,17 +33,20 @@ __all__ = ["parse_cell", "run_cell", "train_and_curve", "brief", "grid_table", "
 BUDGET_MINUTES = (2, 4, 8, 16)
 DATASETS = {"Lift": ("lift_lowdim", "low_dim.zarr"), "Stack": ("stack_lowdim", "low_dim.zarr")}   # under data/
 SNAPSHOTS = ("train.snapshot_every=125", "train.snapshot_spacing=log")
-_CELL = re.compile(r"(Lift|Stack)_(unet|transformer)_(delta|absolute)_seed(\d{1,9})")
+_CELL = re.compile(r"(Lift|Stack)_(unet|transformer)_(delta|absolute)(_flow)?_seed(\d{1,9})")
 
 
 def parse_cell(name: str) -> dict:
-    """``"Stack_transformer_delta_seed0"`` -> {"task", "backbone", "action_space", "seed"}; a clear error else."""
+    """``"Stack_transformer_delta_seed0"`` -> {"task", "backbone", "action_space", "objective", "seed"}; a clear
+    error else. A ``_flow`` before the seed trains the same recipe with the flow-matching objective
+    (``Lift_unet_delta_flow_seed0``, notebook 08); without it the cell is DDPM's (``epsilon``)."""
     m = _CELL.fullmatch(name)
     if m is None:
-        raise ValueError(f"cell {name!r}: expected <Lift|Stack>_<unet|transformer>_<delta|absolute>_seed<k>, "
+        raise ValueError(f"cell {name!r}: expected <Lift|Stack>_<unet|transformer>_<delta|absolute>[_flow]_seed<k>, "
                          "e.g. Lift_unet_delta_seed1")
-    task, backbone, space, seed = m.groups()
-    return {"task": task, "backbone": backbone, "action_space": space, "seed": int(seed)}
+    task, backbone, space, flow, seed = m.groups()
+    return {"task": task, "backbone": backbone, "action_space": space, "objective": "flow" if flow else "epsilon",
+            "seed": int(seed)}
 
 
 def _paths(curves: Path, name: str) -> dict:
@@ -70,7 +73,7 @@ def run_cell(name: str, train_steps: int, dataset: str | Path | None = None, wor
     dataset = Path(dataset or shipped(*DATASETS[cell["task"]]))
     run = Path(work) / name
     cfg = grid_config(cell["task"], cell["backbone"], cell["action_space"], cell["seed"], train_steps,
-                      (*SNAPSHOTS, *overrides))
+                      (*SNAPSHOTS, f"model.objective={cell['objective']}", *overrides))
     curve = train_and_curve(name, cfg, dataset, run, out["curve"], out["plot"], episodes, workers, max_steps,
                             progress, log)
     picked = curve["best"]["step"]
@@ -127,18 +130,19 @@ def grid_table(curves: str | Path = "data/studies/curves", budgets: Sequence[flo
 
 
 def pool(rows: Sequence[dict]) -> list[dict]:
-    """Each recipe (task, backbone, action space) with its seeds' evaluation episodes added up, and the
-    Wilson interval of the sum; ``seeds_agree`` says whether every seed's interval holds the pooled rate."""
+    """Each recipe (task, backbone, action space, objective) with its seeds' evaluation episodes added up,
+    and the Wilson interval of the sum; ``seeds_agree`` says whether every seed's interval holds the pooled rate."""
     from ..sim.evaluate import wilson_interval
 
     groups: dict[tuple, list] = {}
     for r in rows:
-        groups.setdefault((r["task"], r["backbone"], r["action_space"]), []).append(r)
+        groups.setdefault((r["task"], r["backbone"], r["action_space"], r.get("objective", "epsilon")), []).append(r)
     out = []
-    for (task, backbone, space), rs in sorted(groups.items()):
+    for (task, backbone, space, objective), rs in sorted(groups.items()):
         k, n = sum(r["successes"] for r in rs), sum(r["episodes"] for r in rs)
         rate = k / n
-        out.append({"task": task, "backbone": backbone, "action_space": space, "seeds": [r["seed"] for r in rs],
+        out.append({"task": task, "backbone": backbone, "action_space": space, "objective": objective,
+                    "seeds": [r["seed"] for r in rs],
                     "successes": k, "episodes": n, "success_rate": rate, "ci95": list(wilson_interval(k, n)),
                     "seeds_agree": all(r["ci95"][0] <= rate <= r["ci95"][1] for r in rs)})
     return out

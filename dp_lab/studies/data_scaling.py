@@ -150,13 +150,16 @@ def run_cell(cfg, zarr_path: Path, run_dir: Path, row: dict, episodes: int, seed
     from ..sim.evaluate import evaluate_checkpoint
     from ..safety.marks import MARK
     from .inference import STUDY_SEEDS_START
+    from ..config import Config
     from ..training.loop import train
 
     eval_path = run_dir / "eval.json"
     if eval_path.exists():
         done = json.loads(eval_path.read_text())
         done.pop(MARK, None)
-        if (done.get("episodes"), done.get("seed_start"), done.get("max_steps"), done.get("train_config"),
+        stored = done.get("train_config")   # read back, so a config field newer than the row counts as its default
+        stored = Config.from_dict(stored).to_dict() if isinstance(stored, dict) else stored
+        if (done.get("episodes"), done.get("seed_start"), done.get("max_steps"), stored,
                 done.get("study_episodes", 0)) == (episodes, seed_start, max_steps, cfg.to_dict(), study_episodes):
             return done
     run = train(cfg, zarr_path, run_dir, resume=True, progress=progress)

@@ -103,6 +103,7 @@ def _timings(tasks, datasets: dict, work: Path, overrides, obs: str = "lowdim", 
     run again gives its cells the same step counts and reads them back (a changed recipe is probed
     again)."""
     from .. import safety
+    from ..config import Config
     from ..safety.marks import MARK
 
     path = work / "step_seconds.json"
@@ -114,7 +115,9 @@ def _timings(tasks, datasets: dict, work: Path, overrides, obs: str = "lowdim", 
             key = _key(t, b, obs)
             recipe = grid_config(t, b, "delta", 0, None, overrides, obs).to_dict()
             entry = known.get(key)
-            if not (entry and entry.get("recipe") == recipe and entry.get("dataset") == str(datasets[t])):
+            was = entry.get("recipe") if entry else None   # read back: a field newer than the entry is its default
+            was = Config.from_dict(was).to_dict() if isinstance(was, dict) else was
+            if not (entry and was == recipe and entry.get("dataset") == str(datasets[t])):
                 entry = {"recipe": recipe, "dataset": str(datasets[t]),
                          "seconds": step_seconds(t, b, datasets[t], work, overrides, obs)}
                 known[key] = entry

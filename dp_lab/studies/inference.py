@@ -45,7 +45,8 @@ def _sweep(policy, task: str, settings: list[dict], episodes: int, seed_start: i
     size = camera_size_of(policy)
     env = None if workers > 1 else make_env(task, robot=robot, camera_names=cams, camera_size=size,
                                             action_space=action_space(policy))
-    saved = (policy.n_action_steps, getattr(policy, "_sampler", None), getattr(policy, "_inference_steps", None))
+    saved = (policy.n_action_steps, getattr(policy, "_sampler", None), getattr(policy, "_inference_steps", None),
+             getattr(policy, "_spacing", None))
     rows = []
     try:
         for setting in settings:
@@ -60,7 +61,7 @@ def _sweep(policy, task: str, settings: list[dict], episodes: int, seed_start: i
     finally:
         if env is not None:
             env.close()
-        policy.n_action_steps, policy._sampler, policy._inference_steps = saved
+        policy.n_action_steps, policy._sampler, policy._inference_steps, policy._spacing = saved
     return rows
 
 
@@ -92,6 +93,9 @@ def inference_steps_study(policy, task: str = "Stack", steps: Sequence[int] = (1
 
     Returns one row per count: sampler, num_inference_steps, and the fields of :func:`horizon_study`.
     """
+    if policy.cfg.model.objective != "epsilon":
+        raise ValueError("inference_steps_study counts the DDIM steps of an epsilon policy; compare a flow policy's "
+                         "steps with study steps --samplers euler:1 euler:4 ... (dp_lab.studies.fewer_steps)")
     train_steps = policy.cfg.scheduler.num_train_timesteps
     bad = [k for k in steps if not 1 <= int(k) <= train_steps]
     if bad:

@@ -9,7 +9,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-__all__ = ["goal_error_cm", "goal_error_over_training", "latency_ms"]
+__all__ = ["ten_steps", "goal_error_cm", "goal_error_over_training", "latency_ms"]
+
+
+def ten_steps(policy) -> dict:
+    """The grid's sampler for ``policy``: DDIM-10, or for a flow policy 10 steps of its integrator."""
+    if policy.cfg.model.objective == "flow":
+        return {"sampler": policy.cfg.flow.integrator, "num_inference_steps": 10}
+    return {"sampler": "ddim", "num_inference_steps": 10}
 
 
 def goal_error_cm(checkpoint: Path, zarr_path: Path, windows: int = 256) -> float:
@@ -42,8 +49,7 @@ def _goal_error(policy, zarr_path: Path, windows: int) -> float:
                                          keys=[key, *cfg.obs.keys], obs_keys=list(cfg.obs.keys)), action_key=key)
     batch = torch.utils.data.default_collate([ds[int(i)] for i in np.linspace(0, len(ds) - 1, windows)])
     with torch.no_grad():
-        out = policy.predict_action(batch["obs"], generator=torch.Generator().manual_seed(0), sampler="ddim",
-                                    num_inference_steps=10)
+        out = policy.predict_action(batch["obs"], generator=torch.Generator().manual_seed(0), **ten_steps(policy))
     start = policy.n_obs_steps - 1
     want = batch["action"][:, start:start + policy.n_action_steps, :3]
     err = (out["action"][..., :3] - want).norm(dim=-1)
@@ -73,14 +79,15 @@ def goal_error_over_training(run: str | Path, zarr_path: Path, windows: int = 25
 
 
 def latency_ms(checkpoint: Path, calls: int = 30) -> float:
-    """Mean ms of one DDIM-10 action chunk (batch 1, one thread) of ``checkpoint``'s policy."""
+    """Mean ms of one DDIM-10 action chunk (batch 1, one thread) of ``checkpoint``'s policy (a flow
+    policy's: 10 steps of its integrator, :func:`ten_steps`)."""
     import torch
 
     from ..policy.checkpoint import load_policy
     from ..runtime import torch_threads
 
     policy = load_policy(checkpoint)
-    policy.configure_inference(sampler="ddim", num_inference_steps=10)
+    policy.configure_inference(**ten_steps(policy))
     shapes = {k: tuple(s) if isinstance(s, (list, tuple)) else (s,) for k, s in policy.shapes.items()}  # (D,), (H, W, C)
     obs = {k: torch.zeros(1, policy.n_obs_steps, *shapes[k]) for k in policy.obs_keys}
     with torch_threads(1), torch.no_grad():

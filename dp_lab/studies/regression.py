@@ -182,7 +182,8 @@ def plot_spaces(study: dict, recipes: list[dict] = ()):
     for ax, task in zip(axes[0], tasks):
         for j, (label, rows) in enumerate((
                 ("MSE regression", [r for r in study["cells"] if r["task"] == task]),
-                ("diffusion (U-Net)", [r for r in recipes if r["task"] == task and r["backbone"] == "unet"]))):
+                ("diffusion (U-Net)", [r for r in recipes if r["task"] == task and r["backbone"] == "unet"
+                                       and r.get("objective", "epsilon") == "epsilon"]))):
             for i, space in enumerate(spaces):
                 got = [r for r in rows if r["action_space"] == space]
                 if not got:

@@ -143,26 +143,44 @@ def _batches(n: int, batch: int, steps: int, gen: torch.Generator):
         yield torch.randint(0, n, (batch,), generator=gen)
 
 
-def train_diffusion(obs: np.ndarray, paths: np.ndarray, cfg: Config, progress: bool = False) -> ToyResult:
-    """Fit a ConditionalDiffusion to (obs, paths); returns the EMA model and the loss curve."""
+def train_diffusion(obs: np.ndarray, paths: np.ndarray, cfg: Config, progress: bool = False,
+                    teacher: ToyResult | None = None, teacher_steps: dict | None = None, pairs: int = 4096) -> ToyResult:
+    """Fit a ConditionalDiffusion to (obs, paths), with ``cfg.model.objective`` (DDPM's noise or flow
+    matching's velocity); returns the EMA model and the loss curve. With a ``teacher`` (reflow, notebook
+    08) the model learns the teacher's couplings instead: one draw of noise for each of ``pairs``
+    starts (the demos' starts, cycled), the teacher's path from each (``teacher_steps``, sample kwargs,
+    default DDIM-10), made once before training as Liu et al.'s reflow does; it starts from the
+    teacher's weights."""
     gen = seed_everything(cfg.train.seed)
     obs_norm, act_norm = MinMaxNormalizer.fit(obs), MinMaxNormalizer.fit(paths)
+    if teacher is not None:
+        obs_norm, act_norm = teacher.obs_norm, teacher.act_norm
     o = obs_norm.normalize(torch.as_tensor(obs))
     a = act_norm.normalize(torch.as_tensor(paths))
     model = ConditionalDiffusion(2, o.shape[1], cfg.horizon.horizon, cfg.unet, cfg.scheduler,
                                  backbone=cfg.model.backbone, transformer=cfg.transformer,
-                                 n_obs_steps=cfg.horizon.n_obs_steps)
+                                 n_obs_steps=cfg.horizon.n_obs_steps, objective=cfg.model.objective, flow=cfg.flow)
+    noise, t0 = None, time.perf_counter()   # a student's seconds count the making of its couplings
+    if teacher is not None:   # the couplings, made once: (start, noise) -> the teacher's path
+        if cfg.model.objective != "flow" or teacher.model.horizon != model.horizon:
+            raise ValueError("a reflow student is a flow (model.objective=flow) of its teacher's horizon")
+        steps = teacher_steps or {"sampler": "ddim" if teacher.model.objective == "epsilon" else "euler",
+                                  "num_inference_steps": 10, "eta": 0.0}
+        model.net.load_state_dict(teacher.model.net.state_dict())
+        o = o[torch.arange(pairs) % len(o)]
+        noise = torch.randn(pairs, *a.shape[1:], generator=gen)
+        a = torch.cat([teacher.model.sample(o[i:i + 1024], noise=noise[i:i + 1024], **steps)
+                       for i in range(0, pairs, 1024)])
     opt = make_optimizer(model.optim_groups(cfg.train.weight_decay), cfg.train)
     sched = make_lr_schedule(opt, cfg.train.warmup_steps, cfg.train.num_steps)
     ema = EMA(model, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
     losses = []
-    t0 = time.perf_counter()
     it = _batches(len(o), cfg.train.batch_size, cfg.train.num_steps, gen)
     if progress:
         from tqdm.auto import tqdm
         it = tqdm(it, total=cfg.train.num_steps, desc="toy diffusion")
     for idx in it:
-        loss = model.compute_loss(a[idx], o[idx], generator=gen)
+        loss = model.compute_loss(a[idx], o[idx], noise=None if noise is None else noise[idx], generator=gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

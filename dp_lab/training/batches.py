@@ -8,8 +8,8 @@ import os
 
 import torch
 
-__all__ = ["rank_and_world", "pick_device", "index_batches", "make_loader", "to_device", "check_finite",
-           "check_ranks_agree"]
+__all__ = ["rank_and_world", "pick_device", "index_batches", "make_loader", "to_device", "collate_windows",
+           "check_finite", "check_ranks_agree"]
 
 
 def rank_and_world():
@@ -49,6 +49,11 @@ def make_loader(dataset, batches, num_workers: int):
 def to_device(batch: dict, device) -> dict:
     return {"obs": {k: v.to(device, non_blocking=True) for k, v in batch["obs"].items()},
             "action": batch["action"].to(device, non_blocking=True)}
+
+
+def collate_windows(dataset, ids, device) -> dict:
+    """One batch of ``dataset``'s windows ``ids``, on ``device``."""
+    return to_device(torch.utils.data.default_collate([dataset[int(i)] for i in ids]), device)
 
 
 def check_finite(batch: dict, step: int) -> None:

@@ -1,7 +1,7 @@
 """The one training loop: a replay buffer and a config in, a checkpoint (and its metrics) out.
 
     for step in 1..num_steps:
-        grad_accum x: batch -> policy.compute_loss -> (loss / grad_accum).backward()
+        grad_accum x: batch -> policy.compute_loss (a reflow student's with its teacher) -> backward()
         optimizer.step(); lr_schedule.step(); ema.update(policy)
         every val_every:     val_loss over the held-out episodes
         every sample_every:  train_action_mse_error = MSE(EMA policy's sampled chunk, demo chunk)
@@ -23,14 +23,14 @@ from pathlib import Path
 
 import torch
 
-from ..data.dataset import episode_rows, fingerprint as buffer_fingerprint, images_in_memory, open_replay_buffer
-from ..data.dataset import split_ids
-from .batches import check_finite, check_ranks_agree, index_batches, make_loader, pick_device, rank_and_world, to_device
+from ..data.dataset import episode_rows, fingerprint as buffer_fingerprint, images_in_memory, open_replay_buffer, split_ids
+from . import batches as batching
 from .measures import append_metrics, sampled_mse, validation_loss
 from .optim import make_lr_schedule, make_optimizer, seed_everything
 from .precision import autocast, choose_precision, grad_scaler, resolve_precision
 from .runs import RUN_ENTRIES, RUN_FILES, prepare_run, truncate_metrics
 from .snapshots import drop_snapshots_after, is_snapshot_step, save_snapshot
+from .teacher import check_same_teacher, check_teacher_file, load_teacher, start_from_teacher
 
 __all__ = ["train"]
 
@@ -51,14 +51,14 @@ def train(cfg, dataset: str | os.PathLike, out_dir: str | os.PathLike, resume: b
     from ..data.dataset import cache_plan, check_dataset
     from .runs import discard_unstarted
 
-    rank, world = rank_and_world()
-    resolve_precision(cfg.train.precision, pick_device())   # fp16 on a CPU is refused before any work
+    rank, world = batching.rank_and_world()
+    resolve_precision(cfg.train.precision, batching.pick_device())   # fp16 on a CPU is refused before any work
     if cfg.train.batch_size % world:
         raise ValueError(f"TrainConfig.batch_size={cfg.train.batch_size} must be divisible by the {world} processes")
     dataset = Path(dataset)
     check_dataset(dataset, (cfg.data.action_key, *cfg.obs.keys), task=cfg.data.task, robot=cfg.data.robot)
     cache = cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
-    reads = [dataset, cache[0]]
+    reads = [dataset, cache[0], *([check_teacher_file(cfg)] if cfg.teacher.checkpoint else [])]
     ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite, rank=rank,
                               dataset=dataset)
     if rank == 0:
@@ -139,6 +139,7 @@ class _Model:
     elapsed: float = 0.0
     noise_state: object = None     # the resumed checkpoint's noise generator state
     torch_rng: object = None       # and global RNG state
+    teacher: object = None         # the frozen policy a reflow student learns from (dp_lab.training.teacher)
 
 
 def _build(cfg, data: _Data, device, ckpt: dict | None, ckpt_path: Path, fingerprint: str, other_data_ok: bool,
@@ -153,9 +154,11 @@ def _build(cfg, data: _Data, device, ckpt: dict | None, ckpt_path: Path, fingerp
     if data.val_ids:   # checked too, though not fitted on
         episode_rows(data.buf, (act,) + cfg.obs.lowdim_keys, data.val_ids)
     policy.to(device)
+    if (teacher := load_teacher(cfg, data.shapes, device)) and ckpt is None and cfg.teacher.init_from_teacher:
+        start_from_teacher(policy, teacher)
     opt = make_optimizer(policy.optim_groups(tc.weight_decay), tc)
     m = _Model(policy, opt, make_lr_schedule(opt, tc.warmup_steps, tc.num_steps),
-               EMA(policy, power=tc.ema_power, max_value=tc.ema_max_decay))
+               EMA(policy, power=tc.ema_power, max_value=tc.ema_max_decay), teacher=teacher)
     if ckpt is None:
         return m
     was = ckpt.get("meta", {}).get("dataset_fingerprint")
@@ -164,10 +167,9 @@ def _build(cfg, data: _Data, device, ckpt: dict | None, ckpt_path: Path, fingerp
                          "differ): pass --resume (resume='must') to go on training on it, or use a new --out")
     if ckpt["shapes"] != data.shapes:
         raise ValueError(f"{ckpt_path} was trained on data of shapes {ckpt['shapes']}, this dataset has {data.shapes}")
-    policy.load_state_dict(ckpt["model"])
-    m.ema.load_state_dict(ckpt["ema"])
-    opt.load_state_dict(ckpt["optimizer"])
-    m.sched.load_state_dict(ckpt["lr_scheduler"])
+    check_same_teacher(ckpt, teacher)
+    for part, key in ((policy, "model"), (m.ema, "ema"), (opt, "optimizer"), (m.sched, "lr_scheduler")):
+        part.load_state_dict(ckpt[key])
     m.step, m.elapsed = int(ckpt["step"]), float(ckpt["meta"]["train_seconds"])
     m.noise_state, m.torch_rng = ckpt["noise_rng"], ckpt["torch_rng"]
     if rank == 0:
@@ -179,7 +181,7 @@ def _train(cfg, dataset: Path, out_dir: Path, ckpt: dict | None, progress: bool,
            rank: int, world: int, other_data_ok: bool = False) -> dict:
     from ..policy.checkpoint import save_checkpoint
 
-    device = pick_device()
+    device = batching.pick_device()
     tc = cfg.train
     ckpt_path = out_dir / RUN_FILES[0]
     seed_everything(tc.seed + rank)
@@ -190,11 +192,9 @@ def _train(cfg, dataset: Path, out_dir: Path, ckpt: dict | None, progress: bool,
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(m.policy, device_ids=[device.index] if device.type == "cuda"
                                                           else None)
-    # a fixed training batch for the sampled-action MSE
-    train_ds = data.train_ds
-    fixed_idx = list(range(0, len(train_ds), max(1, len(train_ds) // 64)))[:64]
-    fixed = to_device(torch.utils.data.default_collate([train_ds[i] for i in fixed_idx]), device)
-    first = lambda: to_device(torch.utils.data.default_collate([train_ds[i] for i in range(tc.batch_size // world)]), device)
+    train_ds = data.train_ds   # a fixed training batch for the sampled-action MSE
+    fixed = batching.collate_windows(train_ds, list(range(0, len(train_ds), max(1, len(train_ds) // 64)))[:64], device)
+    first = lambda: batching.collate_windows(train_ds, range(tc.batch_size // world), device)
     precision = choose_precision(tc.precision, m.policy, first, device, rank, world,
                                  earlier=ckpt.get("meta", {}).get("precision") if ckpt else None, log=log)
 
@@ -202,7 +202,7 @@ def _train(cfg, dataset: Path, out_dir: Path, ckpt: dict | None, progress: bool,
         return {"dataset": str(Path(dataset)), "dataset_fingerprint": fingerprint, "train_seconds": m.elapsed,
                 "device": str(device), "world_size": world, "train_episodes": len(data.train_ids),
                 "val_episodes": len(data.val_ids), "precision": precision, "metrics": metrics,
-                "torch": str(torch.__version__)}
+                "torch": str(torch.__version__), "teacher_sha256": getattr(m.teacher, "sha256", None)}
 
     def save(metrics, gen):
         if rank == 0:
@@ -218,7 +218,7 @@ def _train(cfg, dataset: Path, out_dir: Path, ckpt: dict | None, progress: bool,
 
     last = _loop(cfg, data, m, model, device, out_dir, progress, stop_at, rank, world, precision, fixed, save, snapshot)
     if world > 1:
-        check_ranks_agree(m.policy, world)
+        batching.check_ranks_agree(m.policy, world)
     return {"checkpoint": str(ckpt_path), "steps": m.step, "train_seconds": m.elapsed, "metrics": last,
             "world_size": world, "shapes": data.shapes, "precision": precision}
 
@@ -251,12 +251,12 @@ def _loop(cfg, data: _Data, m: _Model, model, device, out_dir: Path, progress: b
     try:   # the bar closes (and ends its line) however the loop ends
         while m.step < end:
             epoch, skip = divmod(micro, per_epoch)
-            batches = index_batches(len(train_ds), tc.batch_size, tc.seed, epoch, rank, world, skip)
-            for batch in make_loader(train_ds, batches, cfg.data.num_workers):
-                batch = to_device(batch, device)
-                check_finite(batch, m.step + 1)
+            batches = batching.index_batches(len(train_ds), tc.batch_size, tc.seed, epoch, rank, world, skip)
+            for batch in batching.make_loader(train_ds, batches, cfg.data.num_workers):
+                batch = batching.to_device(batch, device)
+                batching.check_finite(batch, m.step + 1)
                 with autocast(precision, device):   # weights, optimiser, EMA and the loss stay fp32
-                    loss = model(batch, generator=gen)
+                    loss = model(batch, generator=gen, teacher=m.teacher)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"step {m.step + 1}: the loss is {loss.item()}; lower TrainConfig.lr?")
                 scaler.scale(loss / tc.grad_accum).backward()

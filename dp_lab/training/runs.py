@@ -138,9 +138,20 @@ def truncate_metrics(path: Path, step: int) -> None:
 
 
 def discard_unstarted(run_dir: Path) -> None:
-    """Remove a run folder this call created, if it ended before its first checkpoint (only dp_lab's
-    own stamp and metrics are in it then); anything else in it keeps it."""
+    """Remove a run folder this call created, if it ended before its first checkpoint: its stamp, its
+    metrics and the snapshots it took (a run with no checkpoint can't resume, so a later one would
+    train them again). Anything else in it keeps it, with the stamp that lets a later run start there."""
+    from .snapshots import FOLDER, drop_snapshots_after
+
     if not run_dir.is_dir() or (run_dir / RUN_FILES[0]).exists():
+        return
+    snaps = run_dir / FOLDER
+    if snaps.is_dir() and not snaps.is_symlink() and safety.mark_of(snaps) == FOLDER:
+        drop_snapshots_after(run_dir, 0)
+        if [p.name for p in snaps.iterdir()] == [safety.STAMP]:
+            (snaps / safety.STAMP).unlink()
+            snaps.rmdir()
+    if any(p.name not in (RUN_FILES[1], safety.STAMP) for p in run_dir.iterdir()):
         return
     for name in (RUN_FILES[1], safety.STAMP):
         if (run_dir / name).is_file() and not (run_dir / name).is_symlink():
