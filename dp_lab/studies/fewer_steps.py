@@ -52,13 +52,13 @@ def chunk_latency(entries: Sequence[tuple], calls: int = 10, repeats: int = 5) -
     import torch
 
     from ..runtime import torch_threads
+    from .measures import blank_obs
 
     times: list[list[float]] = [[] for _ in entries]
     with torch_threads(1), torch.no_grad():
         obs = []
         for policy, setting in entries:
-            shapes = {k: tuple(s) if isinstance(s, (list, tuple)) else (s,) for k, s in policy.shapes.items()}
-            obs.append({k: torch.zeros(1, policy.n_obs_steps, *shapes[k]) for k in policy.obs_keys})
+            obs.append(blank_obs(policy))
             for _ in range(2):   # warm-up
                 policy.predict_action(obs[-1], **setting)
         for _ in range(repeats):

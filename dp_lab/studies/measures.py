@@ -9,7 +9,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-__all__ = ["ten_steps", "goal_error_cm", "goal_error_over_training", "latency_ms"]
+__all__ = ["ten_steps", "blank_obs", "goal_error_cm", "goal_error_over_training", "latency_ms"]
+
+
+def blank_obs(policy) -> dict:
+    """One all-zero observation history (batch 1) of ``policy``'s keys and shapes: a chunk's cost ignores
+    the values, so latency is timed on it."""
+    import torch
+
+    shapes = {k: tuple(s) if isinstance(s, (list, tuple)) else (s,) for k, s in policy.shapes.items()}  # (D,), (H, W, C)
+    return {k: torch.zeros(1, policy.n_obs_steps, *shapes[k]) for k in policy.obs_keys}
 
 
 def ten_steps(policy) -> dict:
@@ -88,8 +97,7 @@ def latency_ms(checkpoint: Path, calls: int = 30) -> float:
 
     policy = load_policy(checkpoint)
     policy.configure_inference(**ten_steps(policy))
-    shapes = {k: tuple(s) if isinstance(s, (list, tuple)) else (s,) for k, s in policy.shapes.items()}  # (D,), (H, W, C)
-    obs = {k: torch.zeros(1, policy.n_obs_steps, *shapes[k]) for k in policy.obs_keys}
+    obs = blank_obs(policy)
     with torch_threads(1), torch.no_grad():
         for _ in range(3):
             policy.predict_action(obs)
