@@ -164,3 +164,22 @@ def _sigint_left_as_found(request):
     if after != before:
         signal.signal(signal.SIGINT, before)
         pytest.fail(f"{request.node.nodeid} left SIGINT's handler as {after!r} (it was {before!r})")
+
+
+@pytest.fixture
+def cli(capsys, monkeypatch, tmp_path):
+    """``cli(*argv) -> (exit code, stderr)``: ``python -m dp_lab`` run in this process, from ``tmp_path``, as
+    cheap as a function call (a subprocess pays torch's import again: 2-3 s a call). Parse errors, which
+    argparse ends with SystemExit, come back as their exit code."""
+    from dp_lab.__main__ import main
+
+    monkeypatch.chdir(tmp_path)
+
+    def run(*argv) -> tuple[int, str]:
+        capsys.readouterr()
+        try:
+            rc = main([str(a) for a in argv])
+        except SystemExit as stop:
+            rc = stop.code
+        return rc, capsys.readouterr().err
+    return run

@@ -88,15 +88,15 @@ def test_a_cell_trains_curves_and_evaluates_once_then_is_skipped(tmp_path, monke
     assert converged.plot_converged(table, curves).axes
 
 
-def test_the_command_refuses_bad_cells_in_one_line_before_any_work(tmp_path):
-    base = [sys.executable, "-m", "dp_lab", "study", "converged", "--json", str(tmp_path / "c.json"),
+def test_the_command_refuses_bad_cells_in_one_line_before_any_work(tmp_path, cli):
+    base = ["study", "converged", "--json", str(tmp_path / "c.json"),
             "--plot", str(tmp_path / "c.png")]
     for extra, message in ((["--cells", "Lift_mlp_delta_seed0", "--train-steps", "10"], "expected <Lift|Stack>"),
                            (["--cells", "Lift_unet_delta_seed0"], "needs --train-steps"),
                            (["--cells", "Stack_unet_delta_seed0", "--train-steps", "9", "--data",
                              f"Stack={tmp_path / 'none.zarr'}"], "no such dataset")):
-        r = subprocess.run([*base, *extra], capture_output=True, text=True, cwd=tmp_path)
-        assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
+        rc, err = cli(*base, *extra)
+        assert rc == 2 and err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "c.json").exists() and not (tmp_path / "outputs").exists()
 
 

@@ -13,6 +13,7 @@ TINY = ["train.batch_size=16", "train.warmup_steps=1", "train.val_every=5", "tra
         "transformer.n_layer=1", "transformer.n_head=2", "transformer.n_emb=32"]
 
 
+@pytest.mark.full
 def test_the_command_runs_the_grid_at_its_smallest(lowdim_files, tmp_path):
     """The quick tier's run of ``study design``: one seed, one episode a cell, no study episodes."""
     _, zarr_path = lowdim_files

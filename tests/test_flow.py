@@ -129,6 +129,7 @@ def test_the_config_and_the_samplers_of_each_objective():
         assert len(calls) == want, (sampler, steps)
 
 
+@pytest.mark.full
 def test_a_flow_run_resumes_exactly_and_records_its_objective(sample_zarr, tmp_path):
     train(tiny(), sample_zarr, tmp_path / "full", progress=False)
     train(tiny(), sample_zarr, tmp_path / "part", progress=False, stop_at=3)

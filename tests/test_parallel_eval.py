@@ -15,6 +15,7 @@ needs_gl = pytest.mark.skipif(
     reason="rendering switched off (MUJOCO_GL=disable); run with MUJOCO_GL=egl")
 
 
+@pytest.mark.full
 def test_two_short_episodes_on_two_workers_are_the_serial_runs():
     """The quick tier's check of the same: two 10-step episodes, no video."""
     policy = load_policy(shipped("checkpoints", "lift_lowdim.pt"))

@@ -17,6 +17,7 @@ def test_quickstart_lift_fast(tmp_path):
     assert out["ci95"][0] <= out["success_rate"] <= out["ci95"][1]
 
 
+@pytest.mark.full
 def test_quickstart_toy_fast(tmp_path):
     out = run_toy(tmp_path, fast=True, n_samples=50)
     assert (tmp_path / "toy_modes.png").stat().st_size > 0

@@ -29,6 +29,7 @@ def test_the_reports_budget_is_the_reference_colabs_100_epochs_of_64():
         report.budget_config(base, buf, 6, "paper")
 
 
+@pytest.mark.full
 def test_each_cell_records_its_demos_trains_and_counts_the_successes_within_200(tmp_path):
     out = report.report_study(1, budgets=("course",), episodes=1, max_steps=12, work=tmp_path, overrides=TINY,
                               progress=False, log=lambda *_: None)

@@ -96,6 +96,7 @@ def test_states_to_obs_writes_upright_images_and_robomimic_keys(pipeline):
         assert g["rewards"][-1] == 1.0 and g["dones"][-1] == 1
 
 
+@pytest.mark.full
 def test_states_to_obs_frames_are_the_ones_a_rollout_renders(pipeline, tmp_path):
     """What a policy trains on is what it sees at evaluation: the frames states-to-obs wrote (in a
     worker that makes its env plainly and takes the fast settings at the demo's reload) equal, byte for

@@ -137,6 +137,7 @@ def test_it_refuses_a_folder_it_did_not_make_even_with_overwrite(tmp_path):
     assert sorted(os.listdir(mine)) == ["notes.txt"] and (mine / "notes.txt").read_text() == "keep me"
 
 
+@pytest.mark.full
 def test_a_stale_or_unfinished_executed_copy_and_a_dry_run(tmp_path):
     import nbformat
 

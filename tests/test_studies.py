@@ -179,6 +179,7 @@ def test_notebook_04_reads_the_t_a_study_within_its_intervals():
     assert said in text and "success does not separate any two settings" in text, said
 
 
+@pytest.mark.full
 def test_the_regression_baseline_regresses_the_actions_of_its_action_space():
     from dp_lab.data.dataset import episode_rows, open_replay_buffer, split_ids
     from dp_lab.studies.regression import spaces_study

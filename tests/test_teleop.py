@@ -150,6 +150,7 @@ def test_a_session_drives_records_and_saves_a_robosuite_demo(tmp_path):
     assert buf.n_episodes == 1 and buf["action"].shape == (steps, 7)
 
 
+@pytest.mark.full
 def test_a_tap_is_never_lost_and_your_own_demos_train(tmp_path):
     """A press and its release queued together (a tap while the env resets) still step the arm once;
     two saved demos go through convert, states-to-obs and to-zarr into a training run."""
@@ -528,6 +529,7 @@ def test_the_widget_in_jupyterlab_and_notebook_7_drives_the_arm(browser, tmp_pat
         assert f["data/demo_1"].attrs["source"] == "human" and f["data/demo_1/actions"][0][0] < 0
 
 
+@pytest.mark.full
 def test_a_session_cut_short_by_ctrl_c_leaves_no_recording_folder(tmp_path):
     """Issue 34: once, a SIGINT to the teleop server after a save left a dp_lab-teleop-* folder in the
     temporary directory: the Ctrl-C cut the session's join short, so its thread never cleaned up."""

@@ -187,6 +187,7 @@ def test_unet_figure_draws_every_level():
         plt.close(fig)
 
 
+@pytest.mark.full
 def test_the_film_study_runs_and_its_shipped_result_backs_the_notebook():
     """The study's rows (fast mode here), and the shipped full-size study that notebook 01 shows: FiLM's
     closed-loop paths lie closer to the demos than the bias-only model's, for every training seed."""

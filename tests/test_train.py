@@ -225,6 +225,7 @@ def test_overrides():
         with_overrides(cfg, ["lr=1"])
 
 
+@pytest.mark.full
 def test_ddp_two_cpu_processes(buffer_path, tmp_path):
     """The same entry point under torchrun: 2 processes, gloo, gradients averaged, one checkpoint."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

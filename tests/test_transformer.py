@@ -142,6 +142,7 @@ def test_an_image_policy_keeps_its_encoders_at_the_train_decay(buffer_path, tmp_
     assert [g["weight_decay"] for g in groups] == [1e-3, 0.0, cfg.train.weight_decay]
 
 
+@pytest.mark.full
 def test_the_command_line_trains_and_evaluates_a_transformer(buffer_path, tmp_path):
     run = [sys.executable, "-m", "dp_lab"]
     subprocess.run(run + ["train", "--dataset", str(buffer_path), "--config", "lift_lowdim_transformer",

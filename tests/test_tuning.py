@@ -3,8 +3,6 @@ backbones, named and read back, a setting trained and curved once then skipped, 
 command's one-line refusals before any work."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -94,16 +92,16 @@ def test_the_table_says_how_many_settings_reach_90_and_whether_the_preset_is_wit
     assert tuning.plot_tuning(table).axes
 
 
-def test_the_command_refuses_bad_input_in_one_line_before_any_work(tmp_path):
-    base = [sys.executable, "-m", "dp_lab", "study", "tuning", "--json", str(tmp_path / "t.json"),
+def test_the_command_refuses_bad_input_in_one_line_before_any_work(tmp_path, cli):
+    base = ["study", "tuning", "--json", str(tmp_path / "t.json"),
             "--plot", str(tmp_path / "t.png")]
     for extra, message in ((["--tasks", "Can", "--train-steps", "10"], "the grid's tasks are"),
                            ([], "needs --train-steps"),
                            (["--train-steps", "10", "--seeds", "0", "1"], "one training seed"),
                            (["--train-steps", "10", "--study-episodes", "0"], "--study-episodes of at least 1"),
                            (["--train-steps", "9", "--data", f"Lift={tmp_path / 'none.zarr'}"], "no such dataset")):
-        r = subprocess.run([*base, *extra], capture_output=True, text=True, cwd=tmp_path)
-        assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
+        rc, err = cli(*base, *extra)
+        assert rc == 2 and err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "t.json").exists() and not (tmp_path / "outputs").exists()
 
 
