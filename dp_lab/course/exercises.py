@@ -166,3 +166,15 @@ register(   # 07_benchmark
                      "max_steps=600", 1, 4,
              wrong=(0,)),                     # the limit costs nothing
 )
+
+register(   # 08_fewer_steps
+    Exercise("08.1", "two modes at -1 and +1, the exact flow: share of 1,000 noises within 0.1 of a mode after one "
+                     "Euler step", 0, 5, "%",
+             wrong=(50, 100)),                # one step keeps the modes (as the reflow student does) / lands on them
+                                              # (measured 0%: every noise lands on 0, the mean)
+    Exercise("08.2", "the same exact flow: share within 0.1 of a mode after four Euler steps", 75, 97, "%",
+             wrong=(0, 100)),                 # still the mean / as exact as the field (measured 88.8%; 2 steps 14%)
+    Exercise("08.3", "chunk latency of the shipped student's one Euler step over its teacher's one DDIM step "
+                     "(trailing), one thread", 0.6, 1.5, "x",
+             wrong=(0.1, 0.2)),               # the student is 5-10x cheaper than its teacher at one step too
+)

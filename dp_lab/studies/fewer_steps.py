@@ -3,8 +3,8 @@
 One study puts the samplers the course teaches on the same footing::
 
     python -m dp_lab study steps --checkpoint data/checkpoints/lift_lowdim.pt data/checkpoints/lift_lowdim_flow.pt \\
-        --samplers ddpm:100 ddim:10 ddim:1 euler:1 euler:2 euler:4 euler:10 --episodes 50 --workers 2 \\
-        --json data/studies/steps_lift.json --plot data/studies/steps_lift.png
+        data/checkpoints/lift_lowdim_reflow.pt --samplers ddpm:100 ddim:10 ddim:1 ddim:1:trailing euler:1 euler:2 \\
+        euler:4 euler:10 --episodes 50 --workers 2 --json data/studies/steps_lift.json --plot data/studies/steps_lift.png
 
 Each checkpoint plays the 50 evaluation episodes (from 1,000,000, the seeds its number is reported on)
 with each sampler of ``--samplers`` that samples its objective: DDPM and DDIM an epsilon policy,

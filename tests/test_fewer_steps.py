@@ -1,0 +1,200 @@
+"""What notebook 08 and the results page say of the shipped fewer-steps studies, held to their JSON.
+
+Every number the notebook tells a learner about the toy (``data/studies/toy_steps.json``), the Lift
+samplers (``data/studies/steps_lift.json``) and the learning curves (``data/studies/flow/``) is read
+here from the file it came from and looked for in the notebook's text (whitespace normalised), so a
+rerun of a study that changes a number fails until the text says what the file does.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDIES = ROOT / "data" / "studies"
+NB = ROOT / "notebooks" / "08_fewer_steps.ipynb"
+RESULTS = ROOT / "docs" / "results.md"
+
+
+def _text(path: Path) -> str:
+    if path.suffix == ".ipynb":
+        nb = json.loads(path.read_text())
+        return " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
+    return " ".join(path.read_text().split())
+
+
+def _says(path: Path, claims) -> None:
+    text = _text(path)
+    for said in claims:
+        assert said in text, f"{path.name} should say: {said}"
+
+
+def _pct(x: float) -> str:
+    return f"{x:.0%}"
+
+
+def _sides(r: dict) -> str:
+    return f"{r['left'] * 100:.0f}/{r['right'] * 100:.0f}"
+
+
+@pytest.fixture(scope="module")
+def toy():
+    study = json.loads((STUDIES / "toy_steps.json").read_text())
+    assert study["fast"] is False and study["starts"] == 200 and study["demos"] == 400
+    return {(r["model"], r["sampler"], r["steps"]): r for r in study["rows"]}
+
+
+def test_the_toy_keeps_both_modes_with_enough_steps_and_only_the_student_at_one(toy):
+    ddpm, ddim, ddim1 = toy["epsilon", "ddpm", 100], toy["epsilon", "ddim", 10], toy["epsilon", "ddim", 1]
+    f10, f2, f1 = (toy["flow", "euler", n] for n in (10, 2, 1))
+    r10, r2, r1 = (toy["reflow", "euler", n] for n in (10, 2, 1))
+    for r in (ddpm, ddim, f10, r10):
+        assert r["hit"] <= 0.01 and min(r["left"], r["right"]) >= 0.45   # "each with at most 1% ... through"
+    assert f1["hit"] == 1.0 and ddim1["hit"] >= 0.95                    # flow's one step: the mean, every time
+    assert min(r1["left"], r1["right"]) >= 0.35 and r1["hit"] < 0.2      # the student keeps both
+    assert f2["hit"] > r2["hit"]
+    _says(NB, [f"DDPM-100 {_pct(ddpm['left'])} left and {_pct(ddpm['right'])} right",
+               f"DDIM-10 {_sides(ddim)}", f"flow Euler-10 {_sides(f10)}", f"the reflow student's Euler-10 {_sides(r10)}",
+               f"DDPM-100's path is {ddpm['straightness']:.1f} times its chord",
+               f"DDIM-10's {ddim['straightness']:.2f}", f"Euler-10 {f10['straightness']:.2f}, the reflow student's "
+               f"{r10['straightness']:.2f}",
+               f"loses {_pct(f2['hit'])} of its paths into the obstacle ({_sides(f2)}/{f2['hit'] * 100:.0f}); the "
+               f"student {_pct(r2['hit'])} ({_sides(r2)}/{r2['hit'] * 100:.0f})",
+               f"with **{_pct(f1['hit'])}** of its paths",
+               f"DDIM-1 returns its clipped noise ({round(ddim1['hit'] * 200)} of the 200 \"through\")",
+               f"**{_pct(r1['left'])} left, {_pct(r1['right'])} right**, {_pct(r1['hit'])} through",
+               f"{r1['ideal_path']:.2f} from the noise-free demo path on their side", f"DDIM-10's {ddim['ideal_path']:.2f}, flow's "
+               f"Euler-1 {f1['ideal_path']:.2f}"])
+    one_model = {m: toy[m, s, n]["train_seconds"] for (m, s, n) in toy}   # each model trained once
+    minutes = (sum(one_model.values()) + sum(r["sample_seconds"] for r in toy.values())) / 60
+    _says(NB, [f"{minutes:.1f} minutes on a 2-core AMD EPYC"])
+
+
+@pytest.fixture(scope="module")
+def lift():
+    study = json.loads((STUDIES / "steps_lift.json").read_text())
+    assert study["episodes"] == 50 and study["seed"] == 1_000_000   # the evaluation episodes
+    return {(r["kind"], r["sampler"], r["num_inference_steps"], r["timestep_spacing"]): r for r in study["rows"]}
+
+
+def _ci(r: dict) -> str:
+    return f"({r['ci95'][0]:.0%}–{r['ci95'][1]:.0%})".replace("%–", "–")
+
+
+def test_the_lift_study_meets_the_issues_targets_and_the_notebook_says_so(lift):
+    teacher = lift["epsilon", "ddim", 10, "leading"]
+    student = lift["reflow student", "euler", 1, None]
+    flow = {n: lift["flow", "euler", n, None] for n in (1, 2, 4, 10)}
+    overlap = lambda a, b: not (a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0])
+    assert student["success_rate"] >= 0.9 and overlap(student, teacher)                # the issue's targets
+    assert teacher["latency_ms"] / student["latency_ms"] >= 5
+    assert all(overlap(flow[n], teacher) for n in (1, 2, 4))
+    ten_or_more = [r for k, r in lift.items() if k[2] >= 10]
+    assert len(ten_or_more) == 4 and all(r["successes"] == 50 for r in ten_or_more)   # "50/50 ... with ten or more"
+    lead, trail = lift["epsilon", "ddim", 1, "leading"], lift["epsilon", "ddim", 1, "trailing"]
+    _says(NB, [f"**{teacher['successes']}/50** evaluation episodes {_ci(teacher)} with ten or more steps",
+               f"{lead['successes']}/50 with the reference's spacing",
+               f"{trail['successes']}/50 {_ci(trail)} with `trailing` spacing",
+               f"**Flow, one Euler step**: **{flow[1]['successes']}/50** {_ci(flow[1])}, and {flow[2]['successes']}/50 at two "
+               f"steps, {flow[4]['successes']}/50 {_ci(flow[4])} at four",
+               f"**{student['successes']}/50** {_ci(student)}, within noise of its teacher's DDIM-10 ({teacher['successes']}/50)",
+               f"at **{student['latency_ms']:.1f} ms** a chunk against the teacher's {teacher['latency_ms']:.1f}: "
+               f"{teacher['latency_ms'] / student['latency_ms']:.1f} times less",
+               f"It plays {student['episodes_per_minute']:.0f} evaluation episodes a minute, where the teacher plays "
+               f"{teacher['episodes_per_minute']:.0f} with DDIM-10 and {lift['epsilon', 'ddpm', 100, 'leading']['episodes_per_minute']:.0f} "
+               "with DDPM-100"])
+    by_calls = {}
+    for r in lift.values():
+        by_calls.setdefault(r["network_calls"], []).append(r["latency_ms"])
+    span = lambda c, f=lambda v: f"{v:.1f}": (f(min(by_calls[c])), f(max(by_calls[c])))
+    assert span(1) == ("5.4", "6.2") and span(2, lambda v: f"{v:.0f}") == ("11", "12")
+    assert span(4, lambda v: f"{v:.0f}") == ("23", "23") and span(10, lambda v: f"{v:.0f}") == ("53", "57")
+    _says(NB, ["5.4–6.2 ms for every one-step row, 11–12 for two, 23 for four, 53–57 for ten"])
+    ddpm = lift["epsilon", "ddpm", 100, "leading"]
+    _says(NB, [f"(DDIM-10): {teacher['latency_ms']:.0f} ms for the low-dim Lift policy",
+               f"DDPM's 100 steps {ddpm['latency_ms']:.0f} ms"])
+
+
+def _curve(name: str) -> dict:
+    from dp_lab.studies.curves import read_curve
+
+    folder = "curves" if "_flow" not in name and "reflow" not in name else "flow"
+    return {p["step"]: p for p in read_curve(STUDIES / folder / f"{name}.json")["points"]}
+
+
+def test_the_curves_read_as_notebook_08_and_the_results_page_say():
+    from dp_lab.training.optim import make_lr_schedule
+    import torch
+
+    eps = [_curve(f"Lift_unet_delta_seed{s}") for s in (0, 1)]
+    flow = [_curve(f"Lift_unet_delta_flow_seed{s}") for s in (0, 1)]
+    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
+    for step in (250, 500):
+        assert all(apart(f[step], e[step]) for f in flow for e in eps), step
+    assert not any(apart(f[s], e[s]) for f in flow for e in eps for s in (1000, 2000))
+    n = lambda cs, s: [c[s]["successes"] for c in cs]
+    assert n(flow, 250) == [18, 16] and n(eps, 250) == [0, 0] and n(flow, 500) == [20, 19] and n(eps, 500) == [11, 6]
+    assert n(flow, 1000) == [20, 20] and n(eps, 1000) == [20, 18]
+    for name in ("Lift_unet_delta_seed0", "Lift_unet_delta_seed1"):
+        assert json.loads((STUDIES / "curves" / f"{name}_eval.json").read_text())["successes"] == 50
+    for name in ("Lift_unet_delta_flow_seed0", "Lift_unet_delta_flow_seed1"):
+        assert json.loads((STUDIES / "flow" / f"{name}_eval.json").read_text())["successes"] == 50
+
+    def lr(planned: int, step: int) -> float:   # the share of the peak learning rate at a step, as trained
+        opt = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=1.0)
+        sched = make_lr_schedule(opt, 100, planned)
+        for _ in range(step):
+            opt.step()
+            sched.step()
+        return opt.param_groups[0]["lr"]
+    assert (f"{lr(2000, 500):.2f}", f"{lr(4000, 500):.2f}") == ("0.89", "0.97")
+    _says(NB, ["two flow seeds lift the cube in 18 and 16 of the 20 study episodes, the two epsilon seeds in none",
+               "At 500 steps 20 and 19 against 11 and 6, apart again", "(20 and 20 against 20 and 18)",
+               "(at step 500, 0.89 of the peak against 0.97)", "(18 and 16 of 20 at 250 steps against 0 and 0)"])
+
+    own, fresh, of_flow = (_curve(c) for c in ("lift_lowdim_reflow_curve", "lift_lowdim_reflow_fresh_curve",
+                                                "lift_lowdim_flow_reflow_curve"))
+    assert [own[s]["successes"] for s in (125, 250, 500, 1000, 2000)] == [0, 0, 16, 20, 20]
+    assert f"{own[1000]['train_seconds'] / 60:.1f}" == "14.6" and f"{own[2000]['train_seconds'] / 60:.1f}" == "28.3"
+    assert [fresh[s]["successes"] for s in (125, 250)] == [1, 16] and apart(fresh[250], own[250])
+    assert all(p["successes"] == 20 for p in of_flow.values()) and min(of_flow) == 125
+    _says(NB, ["lifts 1/20 at 125 steps and **16/20** at 250, where the other has 0/20 (apart; one seed each)",
+               "16/20 at 500 and 20/20 from 1,000 (14.6 minutes of training"])
+    live = json.loads((ROOT / "data" / "checkpoints" / "lift_lowdim_reflow_250.json").read_text())
+    assert live["train"]["steps"] == 250 and live["curve"]["json"].endswith("lift_lowdim_reflow_fresh_curve.json")
+    _says(NB, [f"lifted the cube in {fresh[250]['successes']} of the 20 study episodes {_ci(fresh[250])}",
+               f"**{live['eval']['successes']}/50** {_ci(live['eval'])}, apart from the finished student's 50/50"])
+
+
+def test_the_results_page_and_the_readme_hold_the_study_as_shipped(lift):
+    text = _text(RESULTS)
+    for r in lift.values():
+        sampler = r["sampler"].upper() if r["sampler"] in ("ddpm", "ddim") else r["sampler"].capitalize()
+        name = f"{sampler}-{r['num_inference_steps']}" + (" trailing" if r["timestep_spacing"] == "trailing" else "")
+        lo, hi = r["ci95"]
+        row = (f"| {r['kind']} | {name} | {r['network_calls']} | {r['successes']}/50 ({lo * 100:.0f}-{hi * 100:.0f}%) | "
+               f"{r['latency_ms']:.1f} ({r['latency_ms_range'][0]:.1f}-{r['latency_ms_range'][1]:.1f}) | "
+               f"{r['episodes_per_minute']:.0f} |")
+        assert row in text, row
+    rec = json.loads((ROOT / "data" / "checkpoints" / "lift_lowdim_reflow.json").read_text())
+    teacher, student = lift["epsilon", "ddim", 10, "leading"], lift["reflow student", "euler", 1, None]
+    assert rec["eval"]["successes"] == student["successes"]   # the record is the study's own evaluation
+    row = (f"| `lift_lowdim_reflow` (one step, from `lift_lowdim`) | {rec['train']['steps']:,} steps, "
+           f"{rec['train']['wall_seconds'] / 60:.1f} min | {rec['eval']['successes']}/50 = {rec['eval']['success_rate']:.0%} "
+           f"{_ci(rec['eval'])}, {teacher['latency_ms'] / student['latency_ms']:.1f}x faster |")
+    assert row in (ROOT / "README.md").read_text().splitlines()
+
+
+def test_the_results_page_holds_the_toy_as_shipped(toy):
+    text = _text(RESULTS)
+    names = {"epsilon": "epsilon", "flow": "flow", "reflow": "reflow student"}
+    note = {("epsilon", "ddim", 1): f" ({round(toy['epsilon', 'ddim', 1]['hit'] * 200)} of the 200: its clipped noise)",
+            ("flow", "euler", 1): " (the mean)"}
+    for k, r in toy.items():
+        sampler = f"{r['sampler'].upper() if r['sampler'] in ('ddpm', 'ddim') else r['sampler'].capitalize()}-{r['steps']}"
+        st = "1 (one step)" if r["steps"] == 1 else f"{r['straightness']:.1f}" if r["straightness"] >= 10 else \
+            f"{r['straightness']:.2f}"
+        row = (f"| {names[r['model']]} | {sampler} | {r['left'] * 100:.0f} / {r['right'] * 100:.0f} / {r['hit'] * 100:.0f} %"
+               f"{note.get(k, '')} | {st} |")
+        assert row in text, row
