@@ -119,7 +119,7 @@ def test_the_lift_study_meets_the_issues_targets_and_the_notebook_says_so(lift):
 def _curve(name: str) -> dict:
     from dp_lab.studies.curves import read_curve
 
-    folder = "curves" if "_flow" not in name and "reflow" not in name else "flow"
+    folder = "flow" if "_flow" in name or "reflow" in name else "curves"
     return {p["step"]: p for p in read_curve(STUDIES / folder / f"{name}.json")["points"]}
 
 
@@ -198,3 +198,20 @@ def test_the_results_page_holds_the_toy_as_shipped(toy):
         row = (f"| {names[r['model']]} | {sampler} | {r['left'] * 100:.0f} / {r['right'] * 100:.0f} / {r['hit'] * 100:.0f} %"
                f"{note.get(k, '')} | {st} |")
         assert row in text, row
+
+
+def test_the_stack_flow_cell_reads_as_the_results_page_says():
+    flow = _curve("Stack_unet_delta_flow_seed0")
+    eps = [_curve(f"Stack_unet_delta_seed{s}") for s in (0, 1)]
+    steps = (125, 250, 500, 1000, 2000, 4000)
+    said = lambda c: "/".join(str(c[s]["successes"]) for s in steps)
+    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
+    assert all(apart(flow[500], e[500]) for e in eps)
+    assert not apart(flow[1000], eps[0][1000]) and apart(flow[1000], eps[1][1000])
+    ev = json.loads((STUDIES / "flow" / "Stack_unet_delta_flow_seed0_eval.json").read_text())
+    ev_eps = [json.loads((STUDIES / "curves" / f"Stack_unet_delta_seed{s}_eval.json").read_text()) for s in (0, 1)]
+    assert all(not apart(ev, e) for e in ev_eps)
+    _says(RESULTS, [f"stacks {said(flow)} of the 20 study episodes", f"epsilon cells' {said(eps[0])} and {said(eps[1])}",
+                    f"{flow[4000]['train_seconds'] / 60:.1f} min of training",
+                    f"stacks {ev['successes']}/50 ({ev['ci95'][0] * 100:.0f}-{ev['ci95'][1] * 100:.0f}%) of the evaluation",
+                    f"epsilon cells' {ev_eps[0]['successes']}/50 and {ev_eps[1]['successes']}/50"])
