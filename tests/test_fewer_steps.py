@@ -215,3 +215,17 @@ def test_the_stack_flow_cell_reads_as_the_results_page_says():
                     f"{flow[4000]['train_seconds'] / 60:.1f} min of training",
                     f"stacks {ev['successes']}/50 ({ev['ci95'][0] * 100:.0f}-{ev['ci95'][1] * 100:.0f}%) of the evaluation",
                     f"epsilon cells' {ev_eps[0]['successes']}/50 and {ev_eps[1]['successes']}/50"])
+
+
+def test_the_second_seeds_of_the_students_read_as_the_results_page_says():
+    fresh = [_curve("lift_lowdim_reflow_fresh_curve"), _curve("lift_lowdim_reflow_fresh_seed1_curve")]
+    own = [_curve("lift_lowdim_reflow_curve"), _curve("lift_lowdim_reflow_seed1_curve")]
+    said = lambda c: "/".join(str(c[s]["successes"]) for s in (125, 250, 500))
+    at = lambda cs, s: sum(c[s]["successes"] for c in cs)
+    assert at(fresh, 250) > at(own, 250)
+    a, b = fresh[1][500]["ci95"], own[1][500]["ci95"]
+    assert not (a[1] < b[0] or b[1] < a[0])                                   # "within noise" at 500
+    _says(RESULTS, [f"from fresh weights {said(fresh[1])} of 20 at 125/250/500 steps, from the teacher's {said(own[1])}",
+                    f"fresh weights lift {at(fresh, 250)} of 40 study episodes and the teacher's {at(own, 250)} of 40",
+                    f"two students are within noise ({fresh[1][500]['successes']}/20 and {own[1][500]['successes']}/20; the first "
+                    f"seed's teacher-initialised student had {own[0][500]['successes']}/20 there)"])
