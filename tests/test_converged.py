@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from dp_lab.studies import converged
+from claims import apart, says, text_of
 
 ROOT = Path(__file__).resolve().parents[1]
 CURVES = ROOT / "data" / "studies" / "curves"
@@ -109,24 +110,11 @@ def test_the_command_summarises_the_held_cells(tmp_path):
     assert "Lift_unet_absolute_seed0: 50/50" in r.stdout
 
 
-def _says(path: Path, claims) -> None:
-    """Every one of ``claims`` stands in ``path``'s text (markdown cells of a notebook), whitespace normalised."""
-    text = _text(path)
-    for said in claims:
-        assert said in text, said
-
-
-def _text(path: Path) -> str:
-    if path.suffix == ".ipynb":
-        nb = json.loads(path.read_text())
-        return " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
-    return " ".join(path.read_text().split())
 
 
 def test_notebook_06_and_the_results_page_read_the_transformers_stack_cell_as_it_is():
     from dp_lab.studies.curves import at_minutes, read_curve
     pct = lambda p: f"({p['ci95'][0]:.0%}–{p['ci95'][1]:.0%})".replace("%–", "–")
-    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
     t, u = (read_curve(CURVES / f"Stack_{b}_delta_seed0.json") for b in ("transformer", "unet"))
     tp, up = ({p["step"]: p for p in c["points"]} for c in (t, u))
     assert [tp[s]["successes"] for s in (1000, 2000, 4000)] == [3, 10, 20] and t["status"] == "rising"
@@ -139,11 +127,11 @@ def test_notebook_06_and_the_results_page_read_the_transformers_stack_cell_as_it
     ev_t, ev_u = (json.loads((CURVES / f"Stack_{b}_delta_seed0_eval.json").read_text()) for b in ("transformer", "unet"))
     assert (ev_t["successes"], ev_u["successes"]) == (46, 49) and not apart(ev_t, ev_u)
     assert ev_t["checkpoint"].endswith("step_00004000.pt")
-    _says(ROOT / "notebooks" / "06_design_choices.ipynb", (f"it stacks 3 of the 20 study episodes {pct(tp[1000])} against the U-Net's 13 {pct(up[1000])}, apart",
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", (f"it stacks 3 of the 20 study episodes {pct(tp[1000])} against the U-Net's 13 {pct(up[1000])}, apart",
                  f"10 {pct(tp[2000])} against 18 {pct(up[2000])}, within noise",
                  "after 8 minutes 3/20 against 18/20, after 16 minutes 10/20 against 19/20, apart both times",
                  f"its pick stacks **46/50** {pct(ev_t)}, within noise of the delta U-Net's **49/50** {pct(ev_u)}"))
-    _says(ROOT / "docs" / "results.md", ("stacks **46/50 = 92% (81-97%)** of the evaluation episodes (3 failures at the grasp, 1 in transport)",
+    says(ROOT / "docs" / "results.md", ("stacks **46/50 = 92% (81-97%)** of the evaluation episodes (3 failures at the grasp, 1 in transport)",
                  "| DP-T delta: study episodes | 0/20 | 0/20 | 0/20 | 3/20 (5-36%) | 10/20 (30-70%) | 20/20 (84-100%) |"))
     assert ev_t["failure_phases"] == {"grasp": 3, "transport": 1, "place": 0, "release": 0}
 
@@ -164,7 +152,6 @@ def test_the_regression_baseline_in_both_action_spaces_is_read_as_it_is():
             pooled[t, s] = {"successes": k, "ci95": wilson_interval(k, 100)}
     dp = {(t, s): json.loads((CURVES / f"{t}_unet_{s}_seed0_eval.json").read_text())
           for t in ("Lift", "Stack") for s in ("delta", "absolute")}
-    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
     assert {k: v["successes"] for k, v in pooled.items()} == {("Lift", "delta"): 88, ("Lift", "absolute"): 98,
                                                                ("Stack", "delta"): 79, ("Stack", "absolute"): 88}
     for t in ("Lift", "Stack"):   # ahead with absolute actions, never apart
@@ -181,10 +168,10 @@ def test_the_regression_baseline_in_both_action_spaces_is_read_as_it_is():
             for k, v in c["failure_phases"].items():
                 phases[k] = phases.get(k, 0) + v
     assert phases["place"] == 16 and sum(phases.values()) == 21
-    _says(ROOT / "notebooks" / "06_design_choices.ipynb", ("98/100 against 88/100 on Lift (the intervals touch at 93%: at the edge of noise)",
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", ("98/100 against 88/100 on Lift (the intervals touch at 93%: at the edge of noise)",
                  "88/100 against 79/100 on Stack (within noise)", "on Stack 49/50 against 79/100, apart",
                  "with absolute actions 46/50 against 88/100, within noise", "16 of the delta regression's 21 Stack failures"))
-    _says(ROOT / "docs" / "results.md", ("| Lift | delta | 44 + 44 = 88/100 (80-93%) | 50/50 (93-100%) |",
+    says(ROOT / "docs" / "results.md", ("| Lift | delta | 44 + 44 = 88/100 (80-93%) | 50/50 (93-100%) |",
                  "| Stack | delta | 40 + 39 = 79/100 (70-86%); 16 of its 21 failures at the place | 49/50 (90-100%) |",
                  "| Stack | absolute | 47 + 41 = 88/100 (80-93%); 9 of 12 at the place | 46/50 (81-97%) |"))
 
@@ -203,9 +190,9 @@ def test_the_second_lift_seeds_read_as_notebook_06_and_the_results_page_say():
     for p in table["recipes"]:
         if (p["task"], p["backbone"]) == ("Lift", "unet"):
             assert (p["successes"], p["episodes"], sorted(p["seeds"]), f"{p['ci95'][0]:.0%}") == (100, 100, [0, 1], "96%")
-    _says(ROOT / "notebooks" / "06_design_choices.ipynb", ("each recipe has 100/100 over its two seeds (96–100%)", "seed 1's 11 (34–74%), apart",
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", ("each recipe has 100/100 over its two seeds (96–100%)", "seed 1's 11 (34–74%), apart",
                  "17/40 (29–58%) against 0/40 (0–9%) is apart", "seed 1's absolute run got there at 2,000"))
-    page = _text(ROOT / "docs" / "results.md")
+    page = text_of(ROOT / "docs" / "results.md")
     assert "| U-Net absolute, seed 1 | 0/20 | 11/20 | 20/20 | 20/20 | 50/50, step 4,000 |" in page
 
 
@@ -229,10 +216,10 @@ def test_the_second_stack_seeds_read_as_notebook_06_and_the_results_page_say():
     assert not apart(ci(8), ci(2)) and apart(ci(21, 40), ci(3, 40))                   # alone / pooled at 1,000
     assert not apart(ci(34, 40), ci(39, 40))                                          # "from 2,000 steps"
     pct = lambda k, n: "({:.0%}–{:.0%})".format(*wilson_interval(k, n)).replace("%–", "–")
-    _says(ROOT / "notebooks" / "06_design_choices.ipynb", (f"so **98/100** {pct(98, 100)} against **93/100** {pct(93, 100)} over two seeds each: within noise",
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", (f"so **98/100** {pct(98, 100)} against **93/100** {pct(93, 100)} over two seeds each: within noise",
                  f"seed 1's 8/20 {pct(8, 20)} alone is within noise of its 2/20 {pct(2, 20)}",
                  f"21/40 {pct(21, 40)} against 3/40 {pct(3, 40)}, are apart", "within noise (34/40 against 39/40)"))
-    _says(ROOT / "docs" / "results.md", ("| U-Net absolute, seed 1 | 0/20 | 2/20 | 19/20 | 19/20 | 47/50, step 4,000 |",
+    says(ROOT / "docs" / "results.md", ("| U-Net absolute, seed 1 | 0/20 | 2/20 | 19/20 | 19/20 | 47/50, step 4,000 |",
                  "delta 98/100 (93-99%), absolute 93/100 (86-97%) over two seeds each, within noise of each other"))
 
 
@@ -256,15 +243,15 @@ def test_the_absolute_transformer_stack_cell_reads_as_notebook_06_and_the_result
     assert pooled["unet", "absolute"]["successes"] == 93 and not apart(mine, pooled["unet", "absolute"]["ci95"])
     assert seed0["unet", "delta"]["successes"] == 49 and not apart(mine, seed0["unet", "delta"]["ci95"])
     assert pooled["unet", "delta"]["successes"] == 98 and apart(mine, pooled["unet", "delta"]["ci95"])
-    _says(ROOT / "notebooks" / "06_design_choices.ipynb", ("14 (48–85%) at 2,000 and 16 (58–92%) at 4,000", "pick stacks **42/50** (71–92%)",
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", ("14 (48–85%) at 2,000 and 16 (58–92%) at 4,000", "pick stacks **42/50** (71–92%)",
                  "(3 failures at the grasp, 3 in transport, 2 at the release)",
                  "of the delta U-Net's seed 0 (49/50, 90–100%), but apart from the delta U-Net's two seeds pooled "
                  "(98/100, 93–99%)", "it reached 42/50 in 4,000 steps (35 minutes)"))
-    _says(ROOT / "docs" / "results.md", ("stacks **42/50 = 84% (71-92%)** of the evaluation episodes",
+    says(ROOT / "docs" / "results.md", ("stacks **42/50 = 84% (71-92%)** of the evaluation episodes",
                  "| DP-T absolute: study episodes | 1/20 | 0/20 | 0/20 | 1/20 (1-24%) | 14/20 (48-85%) | 16/20 (58-92%) |"))
 
 
-def test_the_second_lift_transformer_seeds_read_as_notebook_06_says():
+def test_the_second_lift_transformer_seeds_read_as_notebook_06says():
     from dp_lab.sim.evaluate import wilson_interval
     from dp_lab.studies.curves import at_minutes, read_curve
     curve = lambda name: read_curve(CURVES / f"{name}.json")
@@ -295,7 +282,7 @@ def test_the_second_lift_transformer_seeds_read_as_notebook_06_says():
             minutes("Lift_transformer_absolute_seed1", 1000), minutes("Lift_transformer_delta_seed0", 2000)) == (8.6, 8.7, 8.7, 18.1)
     assert curve("Lift_transformer_delta_seed1")["first_reaching"]["0.9"]["step"] == 1000
     pct = lambda k, n: "({:.0%}–{:.0%})".format(*wilson_interval(k, n)).replace("%–", "–")
-    _says(ROOT / "notebooks" / "06_design_choices.ipynb", ("each transformer recipe too has 100/100 over two seeds (96–100%)",
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", ("each transformer recipe too has 100/100 over two seeds (96–100%)",
                  f"pooled, 16/40 {pct(16, 40)} against 23/40 {pct(23, 40)}, within noise",
                  "(23/40 against 0/40, 0–9%, apart)", "the absolute transformers had lifted 2 and 0 of the 20, the absolute U-Nets 19 and 11",
                  "seed 1's got there at 1,000 steps, after 8.6 minutes, as both absolute runs did (8.7)"))

@@ -11,23 +11,12 @@ from pathlib import Path
 
 import pytest
 
+from claims import apart, says, text_of
+
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ROOT / "data" / "studies"
 NB = ROOT / "notebooks" / "08_fewer_steps.ipynb"
 RESULTS = ROOT / "docs" / "results.md"
-
-
-def _text(path: Path) -> str:
-    if path.suffix == ".ipynb":
-        nb = json.loads(path.read_text())
-        return " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
-    return " ".join(path.read_text().split())
-
-
-def _says(path: Path, claims) -> None:
-    text = _text(path)
-    for said in claims:
-        assert said in text, f"{path.name} should say: {said}"
 
 
 def _pct(x: float) -> str:
@@ -54,7 +43,7 @@ def test_the_toy_keeps_both_modes_with_enough_steps_and_only_the_student_at_one(
     assert f1["hit"] == 1.0 and ddim1["hit"] >= 0.95                    # flow's one step: the mean, every time
     assert min(r1["left"], r1["right"]) >= 0.35 and r1["hit"] < 0.2      # the student keeps both
     assert f2["hit"] > r2["hit"]
-    _says(NB, [f"DDPM-100 {_pct(ddpm['left'])} left and {_pct(ddpm['right'])} right",
+    says(NB, [f"DDPM-100 {_pct(ddpm['left'])} left and {_pct(ddpm['right'])} right",
                f"DDIM-10 {_sides(ddim)}", f"flow Euler-10 {_sides(f10)}", f"the reflow student's Euler-10 {_sides(r10)}",
                f"DDPM-100's path is {ddpm['straightness']:.1f} times its chord",
                f"DDIM-10's {ddim['straightness']:.2f}", f"Euler-10 {f10['straightness']:.2f}, the reflow student's "
@@ -68,7 +57,7 @@ def test_the_toy_keeps_both_modes_with_enough_steps_and_only_the_student_at_one(
                f"Euler-1 {f1['ideal_path']:.2f}"])
     one_model = {m: toy[m, s, n]["train_seconds"] for (m, s, n) in toy}   # each model trained once
     minutes = (sum(one_model.values()) + sum(r["sample_seconds"] for r in toy.values())) / 60
-    _says(NB, [f"{minutes:.1f} minutes on a 2-core AMD EPYC"])
+    says(NB, [f"{minutes:.1f} minutes on a 2-core AMD EPYC"])
 
 
 @pytest.fixture(scope="module")
@@ -86,14 +75,14 @@ def test_the_lift_study_meets_the_issues_targets_and_the_notebook_says_so(lift):
     teacher = lift["epsilon", "ddim", 10, "leading"]
     student = lift["reflow student", "euler", 1, None]
     flow = {n: lift["flow", "euler", n, None] for n in (1, 2, 4, 10)}
-    overlap = lambda a, b: not (a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0])
+    overlap = lambda a, b: not apart(a, b)
     assert student["success_rate"] >= 0.9 and overlap(student, teacher)                # the issue's targets
     assert teacher["latency_ms"] / student["latency_ms"] >= 5
     assert all(overlap(flow[n], teacher) for n in (1, 2, 4))
     ten_or_more = [r for k, r in lift.items() if k[2] >= 10]
     assert len(ten_or_more) == 4 and all(r["successes"] == 50 for r in ten_or_more)   # "50/50 ... with ten or more"
     lead, trail = lift["epsilon", "ddim", 1, "leading"], lift["epsilon", "ddim", 1, "trailing"]
-    _says(NB, [f"**{teacher['successes']}/50** evaluation episodes {_ci(teacher)} with ten or more steps",
+    says(NB, [f"**{teacher['successes']}/50** evaluation episodes {_ci(teacher)} with ten or more steps",
                f"{lead['successes']}/50 with the reference's spacing",
                f"{trail['successes']}/50 {_ci(trail)} with `trailing` spacing",
                f"**Flow, one Euler step**: **{flow[1]['successes']}/50** {_ci(flow[1])}, and {flow[2]['successes']}/50 at two "
@@ -110,9 +99,9 @@ def test_the_lift_study_meets_the_issues_targets_and_the_notebook_says_so(lift):
     span = lambda c, f=lambda v: f"{v:.1f}": (f(min(by_calls[c])), f(max(by_calls[c])))
     assert span(1) == ("5.4", "6.2") and span(2, lambda v: f"{v:.0f}") == ("11", "12")
     assert span(4, lambda v: f"{v:.0f}") == ("23", "23") and span(10, lambda v: f"{v:.0f}") == ("53", "57")
-    _says(NB, ["5.4–6.2 ms for every one-step row, 11–12 for two, 23 for four, 53–57 for ten"])
+    says(NB, ["5.4–6.2 ms for every one-step row, 11–12 for two, 23 for four, 53–57 for ten"])
     ddpm = lift["epsilon", "ddpm", 100, "leading"]
-    _says(NB, [f"(DDIM-10): {teacher['latency_ms']:.0f} ms for the low-dim Lift policy",
+    says(NB, [f"(DDIM-10): {teacher['latency_ms']:.0f} ms for the low-dim Lift policy",
                f"DDPM's 100 steps {ddpm['latency_ms']:.0f} ms"])
 
 
@@ -129,7 +118,6 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
 
     eps = [_curve(f"Lift_unet_delta_seed{s}") for s in (0, 1)]
     flow = [_curve(f"Lift_unet_delta_flow_seed{s}") for s in (0, 1)]
-    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
     for step in (250, 500):
         assert all(apart(f[step], e[step]) for f in flow for e in eps), step
     assert not any(apart(f[s], e[s]) for f in flow for e in eps for s in (1000, 2000))
@@ -149,7 +137,7 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
             sched.step()
         return opt.param_groups[0]["lr"]
     assert (f"{lr(2000, 500):.2f}", f"{lr(4000, 500):.2f}") == ("0.89", "0.97")
-    _says(NB, ["two flow seeds lift the cube in 18 and 16 of the 20 study episodes, the two epsilon seeds in none",
+    says(NB, ["two flow seeds lift the cube in 18 and 16 of the 20 study episodes, the two epsilon seeds in none",
                "At 500 steps 20 and 19 against 11 and 6, apart again", "(20 and 20 against 20 and 18)",
                "(at step 500, 0.89 of the peak against 0.97)", "(18 and 16 of 20 at 250 steps against 0 and 0)"])
 
@@ -159,16 +147,16 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
     assert f"{own[1000]['train_seconds'] / 60:.1f}" == "14.6" and f"{own[2000]['train_seconds'] / 60:.1f}" == "28.3"
     assert [fresh[s]["successes"] for s in (125, 250)] == [1, 16] and apart(fresh[250], own[250])
     assert all(p["successes"] == 20 for p in of_flow.values()) and min(of_flow) == 125
-    _says(NB, ["lifts 1/20 at 125 steps and **16/20** at 250, where the other has 0/20 (apart; one seed each)",
+    says(NB, ["lifts 1/20 at 125 steps and **16/20** at 250, where the other has 0/20 (apart; one seed each)",
                "16/20 at 500 and 20/20 from 1,000 (14.6 minutes of training"])
     live = json.loads((ROOT / "data" / "checkpoints" / "lift_lowdim_reflow_250.json").read_text())
     assert live["train"]["steps"] == 250 and live["curve"]["json"].endswith("lift_lowdim_reflow_fresh_curve.json")
-    _says(NB, [f"lifted the cube in {fresh[250]['successes']} of the 20 study episodes {_ci(fresh[250])}",
+    says(NB, [f"lifted the cube in {fresh[250]['successes']} of the 20 study episodes {_ci(fresh[250])}",
                f"**{live['eval']['successes']}/50** {_ci(live['eval'])}, apart from the finished student's 50/50"])
 
 
 def test_the_results_page_and_the_readme_hold_the_study_as_shipped(lift):
-    text = _text(RESULTS)
+    text = text_of(RESULTS)
     for r in lift.values():
         sampler = r["sampler"].upper() if r["sampler"] in ("ddpm", "ddim") else r["sampler"].capitalize()
         name = f"{sampler}-{r['num_inference_steps']}" + (" trailing" if r["timestep_spacing"] == "trailing" else "")
@@ -187,7 +175,7 @@ def test_the_results_page_and_the_readme_hold_the_study_as_shipped(lift):
 
 
 def test_the_results_page_holds_the_toy_as_shipped(toy):
-    text = _text(RESULTS)
+    text = text_of(RESULTS)
     names = {"epsilon": "epsilon", "flow": "flow", "reflow": "reflow student"}
     note = {("epsilon", "ddim", 1): f" ({round(toy['epsilon', 'ddim', 1]['hit'] * 200)} of the 200: its clipped noise)",
             ("flow", "euler", 1): " (the mean)"}
@@ -200,32 +188,30 @@ def test_the_results_page_holds_the_toy_as_shipped(toy):
         assert row in text, row
 
 
-def test_the_stack_flow_cell_reads_as_the_results_page_says():
+def test_the_stack_flow_cell_reads_as_the_results_pagesays():
     flow = _curve("Stack_unet_delta_flow_seed0")
     eps = [_curve(f"Stack_unet_delta_seed{s}") for s in (0, 1)]
     steps = (125, 250, 500, 1000, 2000, 4000)
     said = lambda c: "/".join(str(c[s]["successes"]) for s in steps)
-    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
     assert all(apart(flow[500], e[500]) for e in eps)
     assert not apart(flow[1000], eps[0][1000]) and apart(flow[1000], eps[1][1000])
     ev = json.loads((STUDIES / "flow" / "Stack_unet_delta_flow_seed0_eval.json").read_text())
     ev_eps = [json.loads((STUDIES / "curves" / f"Stack_unet_delta_seed{s}_eval.json").read_text()) for s in (0, 1)]
     assert all(not apart(ev, e) for e in ev_eps)
-    _says(RESULTS, [f"stacks {said(flow)} of the 20 study episodes", f"epsilon cells' {said(eps[0])} and {said(eps[1])}",
+    says(RESULTS, [f"stacks {said(flow)} of the 20 study episodes", f"epsilon cells' {said(eps[0])} and {said(eps[1])}",
                     f"{flow[4000]['train_seconds'] / 60:.1f} min of training",
                     f"stacks {ev['successes']}/50 ({ev['ci95'][0] * 100:.0f}-{ev['ci95'][1] * 100:.0f}%) of the evaluation",
                     f"epsilon cells' {ev_eps[0]['successes']}/50 and {ev_eps[1]['successes']}/50"])
 
 
-def test_the_second_seeds_of_the_students_read_as_the_results_page_says():
+def test_the_second_seeds_of_the_students_read_as_the_results_pagesays():
     fresh = [_curve("lift_lowdim_reflow_fresh_curve"), _curve("lift_lowdim_reflow_fresh_seed1_curve")]
     own = [_curve("lift_lowdim_reflow_curve"), _curve("lift_lowdim_reflow_seed1_curve")]
     said = lambda c: "/".join(str(c[s]["successes"]) for s in (125, 250, 500))
     at = lambda cs, s: sum(c[s]["successes"] for c in cs)
     assert at(fresh, 250) > at(own, 250)
-    a, b = fresh[1][500]["ci95"], own[1][500]["ci95"]
-    assert not (a[1] < b[0] or b[1] < a[0])                                   # "within noise" at 500
-    _says(RESULTS, [f"from fresh weights {said(fresh[1])} of 20 at 125/250/500 steps, from the teacher's {said(own[1])}",
+    assert not apart(fresh[1][500], own[1][500])                               # "within noise" at 500
+    says(RESULTS, [f"from fresh weights {said(fresh[1])} of 20 at 125/250/500 steps, from the teacher's {said(own[1])}",
                     f"fresh weights lift {at(fresh, 250)} of 40 study episodes and the teacher's {at(own, 250)} of 40",
                     f"two students are within noise ({fresh[1][500]['successes']}/20 and {own[1][500]['successes']}/20; the first "
                     f"seed's teacher-initialised student had {own[0][500]['successes']}/20 there)"])
