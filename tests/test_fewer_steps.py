@@ -105,6 +105,62 @@ def test_the_lift_study_meets_the_issues_targets_and_the_notebook_says_so(lift):
                f"DDPM's 100 steps {ddpm['latency_ms']:.0f} ms"])
 
 
+@pytest.fixture(scope="module")
+def stack():
+    study = json.loads((STUDIES / "steps_stack.json").read_text())
+    assert study["episodes"] == 50 and study["seed"] == 1_000_000
+    return {(r["kind"], r["sampler"], r["num_inference_steps"], r["timestep_spacing"]): r for r in study["rows"]}
+
+
+def test_the_stack_study_meets_the_issues_targets_and_the_notebook_says_so(stack):
+    teacher, ddpm = stack["epsilon", "ddim", 10, "leading"], stack["epsilon", "ddpm", 100, "leading"]
+    student = stack["reflow student", "euler", 1, None]
+    flow = {n: stack["flow", "euler", n, None] for n in (1, 2, 4, 10)}
+    ddim1, trailing = stack["epsilon", "ddim", 1, "leading"], stack["epsilon", "ddim", 1, "trailing"]
+    assert student["success_rate"] >= 0.9 and not apart(student, teacher)               # the issue's targets
+    ratio = teacher["latency_ms"] / student["latency_ms"]
+    assert ratio >= 5
+    assert all(not apart(flow[n], teacher) for n in (1, 2, 4)) and not apart(ddpm, teacher)
+    assert apart(ddim1, teacher) and apart(trailing, teacher)
+    pace = student["episodes_per_minute"] / teacher["episodes_per_minute"]
+    rec = json.loads((ROOT / "data" / "checkpoints" / "stack_lowdim_reflow.json").read_text())
+    assert rec["eval"]["successes"] == student["successes"]      # the record is the study's own evaluation
+    assert rec["eval"]["failure_phases"] == {"grasp": 3, "transport": 1, "place": 0, "release": 0}
+    assert teacher["successes"] == 50                            # so the student's failures are its own
+    says(NB, [f"The teacher's DDIM-10 stacks **{teacher['successes']}/50** {_ci(teacher)}, its DDPM-100 "
+               f"{ddpm['successes']}/50 {_ci(ddpm)}: within noise",
+               f"**DDIM-1**: {ddim1['successes']}/50 with the reference's spacing; {trailing['successes']}/50 {_ci(trailing)}",
+               f"**{flow[1]['successes']}/50** {_ci(flow[1])}; {flow[2]['successes']}/50 at two steps and "
+               f"{flow[4]['successes']}/50 {_ci(flow[4])} at four",
+               f"**{student['successes']}/50** {_ci(student)}, within noise of its teacher's {teacher['successes']}/50",
+               f"**{student['latency_ms']:.1f} ms** a chunk against {teacher['latency_ms']:.1f}: {ratio:.1f} times less",
+               f"plays {student['episodes_per_minute']:.0f} evaluation episodes a minute against its teacher's "
+               f"{teacher['episodes_per_minute']:.0f} with DDIM-10: a {ratio:.1f}-fold saving per chunk is {pace:.1f}-fold",
+               f"one Euler step lifts 50/50 and stacks {flow[1]['successes']}/50",
+               f"(50/50 and {student['successes']}/50), at 10.4 and {ratio:.1f} times less per chunk"])
+
+
+def test_the_stack_curves_read_as_notebook_08_says():
+    flow = [_curve(f"Stack_unet_delta_flow_seed{s}") for s in (0, 1)]
+    eps = [_curve(f"Stack_unet_delta_seed{s}") for s in (0, 1)]
+    student = _curve("stack_lowdim_reflow_curve")
+    n = lambda cs, s: [c[s]["successes"] for c in cs]
+    assert n(flow, 500) == [16, 19] and n(eps, 500) == [0, 2] and n(flow, 1000) == [19, 20] and n(eps, 1000) == [13, 8]
+    assert n(flow, 250) == [5, 9] and n(eps, 250) == [0, 0]
+    assert [student[s]["successes"] for s in (125, 250, 500, 1000, 2000)] == [0, 10, 18, 19, 20]
+    ev = [json.loads((STUDIES / "flow" / f"Stack_unet_delta_flow_seed{s}_eval.json").read_text())["successes"]
+          for s in (0, 1)]
+    ev_eps = [json.loads((STUDIES / "curves" / f"Stack_unet_delta_seed{s}_eval.json").read_text())["successes"]
+              for s in (0, 1)]
+    assert ev == [48, 49] and ev_eps == [49, 49]
+    says(NB, ["At 500 steps the two flow seeds stack 16 and 19 of the 20 study episodes, the epsilon seeds 0 and 2",
+               "At 1,000 steps flow's 19 and 20 against epsilon's 13 and 8",
+               "they stack 48 and 49 (flow) against 49 and 49 (epsilon) of the 50 evaluation episodes",
+               f"stacks 0, 10, 18, 19 and 20 of the 20 study episodes at 125, 250, 500, 1,000 and 2,000 steps "
+               f"({student[2000]['train_seconds'] / 60:.1f} minutes of training",
+               "at 500 steps 16 and 19 against 0 and 2 on Stack"])
+
+
 def _curve(name: str) -> dict:
     from dp_lab.studies.curves import read_curve
 
@@ -139,7 +195,7 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
     assert (f"{lr(2000, 500):.2f}", f"{lr(4000, 500):.2f}") == ("0.89", "0.97")
     says(NB, ["two flow seeds lift the cube in 18 and 16 of the 20 study episodes, the two epsilon seeds in none",
                "At 500 steps 20 and 19 against 11 and 6, apart again", "(20 and 20 against 20 and 18)",
-               "(at step 500, 0.89 of the peak against 0.97)", "(18 and 16 of 20 at 250 steps against 0 and 0)"])
+               "(at step 500, 0.89 of the peak against 0.97)", "at 250 steps 18 and 16 of 20 against 0 and 0 on Lift"])
 
     own, fresh, of_flow = (_curve(c) for c in ("lift_lowdim_reflow_curve", "lift_lowdim_reflow_fresh_curve",
                                                 "lift_lowdim_flow_reflow_curve"))
@@ -147,7 +203,7 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
     assert f"{own[1000]['train_seconds'] / 60:.1f}" == "14.6" and f"{own[2000]['train_seconds'] / 60:.1f}" == "28.3"
     assert [fresh[s]["successes"] for s in (125, 250)] == [1, 16] and apart(fresh[250], own[250])
     assert all(p["successes"] == 20 for p in of_flow.values()) and min(of_flow) == 125
-    says(NB, ["lifts 1/20 at 125 steps and **16/20** at 250, where the other has 0/20 (apart; one seed each)",
+    says(NB, ["lifts 1/20 at 125 steps and **16/20** at 250, where the other has 0/20 (apart; the first training seed)",
                "16/20 at 500 and 20/20 from 1,000 (14.6 minutes of training"])
     live = json.loads((ROOT / "data" / "checkpoints" / "lift_lowdim_reflow_250.json").read_text())
     assert live["train"]["steps"] == 250 and live["curve"]["json"].endswith("lift_lowdim_reflow_fresh_curve.json")
@@ -155,9 +211,13 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
                f"**{live['eval']['successes']}/50** {_ci(live['eval'])}, apart from the finished student's 50/50"])
 
 
-def test_the_results_page_and_the_readme_hold_the_study_as_shipped(lift):
+@pytest.mark.parametrize("name", ["steps_lift.json", "steps_stack.json"])
+def test_the_results_page_holds_every_row_of_the_steps_studies(name):
+    study = json.loads((STUDIES / name).read_text())
+    assert study["episodes"] == 50 and study["seed"] == 1_000_000
     text = text_of(RESULTS)
-    for r in lift.values():
+    assert study["command"] in text.replace(" \\ ", " ")   # the command as run, its wrapped lines joined
+    for r in study["rows"]:
         sampler = r["sampler"].upper() if r["sampler"] in ("ddpm", "ddim") else r["sampler"].capitalize()
         name = f"{sampler}-{r['num_inference_steps']}" + (" trailing" if r["timestep_spacing"] == "trailing" else "")
         lo, hi = r["ci95"]
@@ -165,12 +225,20 @@ def test_the_results_page_and_the_readme_hold_the_study_as_shipped(lift):
                f"{r['latency_ms']:.1f} ({r['latency_ms_range'][0]:.1f}-{r['latency_ms_range'][1]:.1f}) | "
                f"{r['episodes_per_minute']:.0f} |")
         assert row in text, row
-    rec = json.loads((ROOT / "data" / "checkpoints" / "lift_lowdim_reflow.json").read_text())
-    teacher, student = lift["epsilon", "ddim", 10, "leading"], lift["reflow student", "euler", 1, None]
-    assert rec["eval"]["successes"] == student["successes"]   # the record is the study's own evaluation
-    row = (f"| `lift_lowdim_reflow` (one step, from `lift_lowdim`) | {rec['train']['steps']:,} steps, "
-           f"{rec['train']['wall_seconds'] / 60:.1f} min | {rec['eval']['successes']}/50 = {rec['eval']['success_rate']:.0%} "
-           f"{_ci(rec['eval'])}, {teacher['latency_ms'] / student['latency_ms']:.1f}x faster |")
+
+
+def test_the_readme_holds_the_students_as_shipped(lift, stack):
+    recs, ratios = [], []
+    for name, study in (("lift_lowdim_reflow", lift), ("stack_lowdim_reflow", stack)):
+        rec = json.loads((ROOT / "data" / "checkpoints" / f"{name}.json").read_text())
+        teacher, student = study["epsilon", "ddim", 10, "leading"], study["reflow student", "euler", 1, None]
+        assert rec["eval"]["successes"] == student["successes"]   # the record is the study's own evaluation
+        recs.append(rec)
+        ratios.append(teacher["latency_ms"] / student["latency_ms"])
+    (a, b), (ea, eb) = recs, (r["eval"] for r in recs)
+    row = (f"| one-step students of `lift_lowdim`, `stack_lowdim` | {a['train']['wall_seconds'] / 60:.1f}, "
+           f"{b['train']['wall_seconds'] / 60:.1f} min | {ea['successes']}/50, {eb['successes']}/50 {_ci(eb)}; "
+           f"{ratios[0]:.1f}x, {ratios[1]:.1f}x faster |")
     assert row in (ROOT / "README.md").read_text().splitlines()
 
 
@@ -188,19 +256,23 @@ def test_the_results_page_holds_the_toy_as_shipped(toy):
         assert row in text, row
 
 
-def test_the_stack_flow_cell_reads_as_the_results_pagesays():
-    flow = _curve("Stack_unet_delta_flow_seed0")
+def test_the_stack_flow_cells_read_as_the_results_page_says():
+    flow = [_curve(f"Stack_unet_delta_flow_seed{s}") for s in (0, 1)]
     eps = [_curve(f"Stack_unet_delta_seed{s}") for s in (0, 1)]
     steps = (125, 250, 500, 1000, 2000, 4000)
     said = lambda c: "/".join(str(c[s]["successes"]) for s in steps)
-    assert all(apart(flow[500], e[500]) for e in eps)
-    assert not apart(flow[1000], eps[0][1000]) and apart(flow[1000], eps[1][1000])
-    ev = json.loads((STUDIES / "flow" / "Stack_unet_delta_flow_seed0_eval.json").read_text())
+    assert all(apart(f[500], e[500]) for f in flow for e in eps)                      # "apart from both"
+    assert all(apart(flow[1][1000], e[1000]) for e in eps)
+    assert not apart(flow[0][1000], eps[0][1000]) and apart(flow[0][1000], eps[1][1000])
+    assert not any(apart(f[s], e[s]) for f in flow for e in eps for s in (2000, 4000))  # "within noise"
+    ev = [json.loads((STUDIES / "flow" / f"Stack_unet_delta_flow_seed{s}_eval.json").read_text()) for s in (0, 1)]
     ev_eps = [json.loads((STUDIES / "curves" / f"Stack_unet_delta_seed{s}_eval.json").read_text()) for s in (0, 1)]
-    assert all(not apart(ev, e) for e in ev_eps)
-    says(RESULTS, [f"stacks {said(flow)} of the 20 study episodes", f"epsilon cells' {said(eps[0])} and {said(eps[1])}",
-                    f"{flow[4000]['train_seconds'] / 60:.1f} min of training",
-                    f"stacks {ev['successes']}/50 ({ev['ci95'][0] * 100:.0f}-{ev['ci95'][1] * 100:.0f}%) of the evaluation",
+    assert all(not apart(a, b) for a in ev for b in ev_eps)
+    says(RESULTS, [f"stack {said(flow[0])} and {said(flow[1])} of the 20 study episodes",
+                    f"epsilon cells' {said(eps[0])} and {said(eps[1])}",
+                    f"{flow[0][4000]['train_seconds'] / 60:.1f} and {flow[1][4000]['train_seconds'] / 60:.1f} min of training",
+                    f"stack {ev[0]['successes']}/50 ({ev[0]['ci95'][0] * 100:.0f}-{ev[0]['ci95'][1] * 100:.0f}%) and "
+                    f"{ev[1]['successes']}/50 ({ev[1]['ci95'][0] * 100:.0f}-{ev[1]['ci95'][1] * 100:.0f}%) of the evaluation",
                     f"epsilon cells' {ev_eps[0]['successes']}/50 and {ev_eps[1]['successes']}/50"])
 
 
@@ -215,3 +287,7 @@ def test_the_second_seeds_of_the_students_read_as_the_results_pagesays():
                     f"fresh weights lift {at(fresh, 250)} of 40 study episodes and the teacher's {at(own, 250)} of 40",
                     f"two students are within noise ({fresh[1][500]['successes']}/20 and {own[1][500]['successes']}/20; the first "
                     f"seed's teacher-initialised student had {own[0][500]['successes']}/20 there)"])
+    says(NB, [f"from fresh weights {said(fresh[1])} of the 20 study episodes at 125/250/500 steps, from the teacher's "
+               f"{said(own[1])}", f"fresh weights lift **{at(fresh, 250)} of 40** study episodes and the teacher's "
+               f"**{at(own, 250)} of 40**", f"within noise ({fresh[1][500]['successes']}/20 and {own[1][500]['successes']}/20)",
+               f"{at(fresh, 250)} of 40 study episodes at 250 steps against {at(own, 250)} of 40, over two seeds"])
