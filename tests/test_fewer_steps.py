@@ -153,12 +153,57 @@ def test_the_stack_curves_read_as_notebook_08_says():
     ev_eps = [json.loads((STUDIES / "curves" / f"Stack_unet_delta_seed{s}_eval.json").read_text())["successes"]
               for s in (0, 1)]
     assert ev == [48, 49] and ev_eps == [49, 49]
-    says(NB, ["At 500 steps the two flow seeds stack 16 and 19 of the 20 study episodes, the epsilon seeds 0 and 2",
+    data = json.loads((ROOT / "data" / "stack_lowdim" / "record.json").read_text())
+    assert data["episodes"] == 200 and f"{data['steps'] / data['episodes']:.0f}" == "112"
+    from dp_lab.sim.tasks import get_task
+    assert get_task("Stack").max_steps == 400
+    says(NB, ["its 200 demos average 112 actions, of a 400-action episode",
+               "At 500 steps the two flow seeds stack 16 and 19 of the 20 study episodes, the epsilon seeds 0 and 2",
                "At 1,000 steps flow's 19 and 20 against epsilon's 13 and 8",
                "they stack 48 and 49 (flow) against 49 and 49 (epsilon) of the 50 evaluation episodes",
                f"stacks 0, 10, 18, 19 and 20 of the 20 study episodes at 125, 250, 500, 1,000 and 2,000 steps "
                f"({student[2000]['train_seconds'] / 60:.1f} minutes of training",
                "at 500 steps 16 and 19 against 0 and 2 on Stack"])
+
+
+def test_the_lift_image_study_reads_as_notebook_08_says():
+    study = json.loads((STUDIES / "steps_lift_image.json").read_text())
+    assert study["episodes"] == 50 and study["seed"] == 1_000_000
+    t = {(r["kind"], r["sampler"], r["num_inference_steps"], r["timestep_spacing"]): r for r in study["rows"]}
+    assert {r["checkpoint"] for r in study["rows"]} == {f"data/checkpoints/lift_image{s}.pt" for s in ("", "_flow", "_reflow")}
+    te, dd = t["epsilon", "ddim", 10, "leading"], t["epsilon", "ddpm", 100, "leading"]
+    d1, tr = t["epsilon", "ddim", 1, "leading"], t["epsilon", "ddim", 1, "trailing"]
+    fl = {n: t["flow", "euler", n, None] for n in (1, 2, 4, 10)}
+    st = {n: t["reflow student", "euler", n, None] for n in (1, 2, 4, 10)}
+    step = (fl[10]["latency_ms"] - fl[1]["latency_ms"]) / 9           # ms = encoder + steps x network, on the flow rows
+    flow_pts, st_pts = (read_points(f"{n}.json") for n in ("lift_image_flow_curve", "lift_image_reflow_curve"))
+    said = lambda ps: "/".join(str(p["successes"]) for p in ps)
+    at = ", ".join(f"{p['step']:,}" for p in st_pts)
+    rec = json.loads((ROOT / "data" / "checkpoints" / "lift_image_reflow.json").read_text())
+    assert rec["eval"]["successes"] == st[1]["successes"] and rec["eval"]["n_action_steps"] == 4
+    says(NB, [f"The teacher's DDIM-10 lifts **{te['successes']}/50** {_ci(te)}, its DDPM-100 {dd['successes']}/50 {_ci(dd)}",
+               f"With one step DDIM lifts {d1['successes']}/50 with the reference's spacing and {tr['successes']}/50 {_ci(tr)}",
+               f"Flow lifts **{fl[1]['successes']}/50** {_ci(fl[1])} with one Euler step, and {fl[2]['successes']}, "
+               f"{fl[4]['successes']} and {fl[10]['successes']} of 50 with two, four and ten",
+               f"student lifts **{st[1]['successes']}/50** {_ci(st[1])} with one step ({st[2]['successes']}, "
+               f"{st[4]['successes']} and {st[10]['successes']} with two, four and ten), at **{st[1]['latency_ms']:.1f} ms** "
+               f"a chunk against the teacher's {te['latency_ms']:.1f} with DDIM-10: {te['latency_ms'] / st[1]['latency_ms']:.1f} "
+               "times less, in the same run",
+               f"costs about {fl[1]['latency_ms'] - step:.0f} ms a chunk and each denoising step {step:.1f} ms",
+               f"the flow cell lifts {said(flow_pts)} at 125/250/500/1,000/2,000 steps; the student, with one Euler step, "
+               f"{said(st_pts)} at {at} steps "
+               f"({st_pts[-1]['train_seconds'] / 60:.1f} minutes of training"])
+    assert not apart(fl[1], te) and not apart(st[1], te) and not apart(st[1], fl[1])   # "within noise of both"
+    says(RESULTS, [f"({te['latency_ms'] / st[1]['latency_ms']:.1f}x for the student, in the same run)",
+                    f"about {fl[1]['latency_ms'] - step:.1f} ms of every chunk and each denoising step {step:.1f} ms",
+                    f"A one-step chunk costs {fl[1]['latency_ms']:.1f}-{st[1]['latency_ms']:.1f} ms against the teacher's "
+                    f"{te['latency_ms']:.1f}"])
+
+
+def read_points(name: str) -> list[dict]:
+    from dp_lab.studies.curves import read_curve
+
+    return read_curve(STUDIES / "flow" / name)["points"]
 
 
 def _curve(name: str) -> dict:
@@ -211,7 +256,7 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
                f"**{live['eval']['successes']}/50** {_ci(live['eval'])}, apart from the finished student's 50/50"])
 
 
-@pytest.mark.parametrize("name", ["steps_lift.json", "steps_stack.json"])
+@pytest.mark.parametrize("name", ["steps_lift.json", "steps_stack.json", "steps_lift_image.json"])
 def test_the_results_page_holds_every_row_of_the_steps_studies(name):
     study = json.loads((STUDIES / name).read_text())
     assert study["episodes"] == 50 and study["seed"] == 1_000_000
