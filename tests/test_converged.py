@@ -251,7 +251,7 @@ def test_the_absolute_transformer_stack_cell_reads_as_notebook_06_and_the_result
                  "| DP-T absolute: study episodes | 1/20 | 0/20 | 0/20 | 1/20 (1-24%) | 14/20 (48-85%) | 16/20 (58-92%) |"))
 
 
-def test_the_second_lift_transformer_seeds_read_as_notebook_06says():
+def test_the_second_lift_transformer_seeds_read_as_notebook_06_says():
     from dp_lab.sim.evaluate import wilson_interval
     from dp_lab.studies.curves import at_minutes, read_curve
     curve = lambda name: read_curve(CURVES / f"{name}.json")

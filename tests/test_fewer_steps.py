@@ -60,11 +60,16 @@ def test_the_toy_keeps_both_modes_with_enough_steps_and_only_the_student_at_one(
     says(NB, [f"{minutes:.1f} minutes on a 2-core AMD EPYC"])
 
 
-@pytest.fixture(scope="module")
-def lift():
-    study = json.loads((STUDIES / "steps_lift.json").read_text())
+def _steps(name: str) -> dict:
+    """A shipped `study steps` run's rows by (kind, sampler, steps, spacing), once its episodes are checked."""
+    study = json.loads((STUDIES / name).read_text())
     assert study["episodes"] == 50 and study["seed"] == 1_000_000   # the evaluation episodes
     return {(r["kind"], r["sampler"], r["num_inference_steps"], r["timestep_spacing"]): r for r in study["rows"]}
+
+
+@pytest.fixture(scope="module")
+def lift():
+    return _steps("steps_lift.json")
 
 
 def _ci(r: dict) -> str:
@@ -107,9 +112,7 @@ def test_the_lift_study_meets_the_issues_targets_and_the_notebook_says_so(lift):
 
 @pytest.fixture(scope="module")
 def stack():
-    study = json.loads((STUDIES / "steps_stack.json").read_text())
-    assert study["episodes"] == 50 and study["seed"] == 1_000_000
-    return {(r["kind"], r["sampler"], r["num_inference_steps"], r["timestep_spacing"]): r for r in study["rows"]}
+    return _steps("steps_stack.json")
 
 
 def test_the_stack_study_meets_the_issues_targets_and_the_notebook_says_so(stack):
@@ -167,16 +170,14 @@ def test_the_stack_curves_read_as_notebook_08_says():
 
 
 def test_the_lift_image_study_reads_as_notebook_08_says():
-    study = json.loads((STUDIES / "steps_lift_image.json").read_text())
-    assert study["episodes"] == 50 and study["seed"] == 1_000_000
-    t = {(r["kind"], r["sampler"], r["num_inference_steps"], r["timestep_spacing"]): r for r in study["rows"]}
-    assert {r["checkpoint"] for r in study["rows"]} == {f"data/checkpoints/lift_image{s}.pt" for s in ("", "_flow", "_reflow")}
+    t = _steps("steps_lift_image.json")
+    assert {r["checkpoint"] for r in t.values()} == {f"data/checkpoints/lift_image{s}.pt" for s in ("", "_flow", "_reflow")}
     te, dd = t["epsilon", "ddim", 10, "leading"], t["epsilon", "ddpm", 100, "leading"]
     d1, tr = t["epsilon", "ddim", 1, "leading"], t["epsilon", "ddim", 1, "trailing"]
     fl = {n: t["flow", "euler", n, None] for n in (1, 2, 4, 10)}
     st = {n: t["reflow student", "euler", n, None] for n in (1, 2, 4, 10)}
     step = (fl[10]["latency_ms"] - fl[1]["latency_ms"]) / 9           # ms = encoder + steps x network, on the flow rows
-    flow_pts, st_pts = (read_points(f"{n}.json") for n in ("lift_image_flow_curve", "lift_image_reflow_curve"))
+    flow_pts, st_pts = (list(_curve(n).values()) for n in ("lift_image_flow_curve", "lift_image_reflow_curve"))
     said = lambda ps: "/".join(str(p["successes"]) for p in ps)
     at = ", ".join(f"{p['step']:,}" for p in st_pts)
     rec = json.loads((ROOT / "data" / "checkpoints" / "lift_image_reflow.json").read_text())
@@ -198,12 +199,6 @@ def test_the_lift_image_study_reads_as_notebook_08_says():
                     f"about {fl[1]['latency_ms'] - step:.1f} ms of every chunk and each denoising step {step:.1f} ms",
                     f"A one-step chunk costs {fl[1]['latency_ms']:.1f}-{st[1]['latency_ms']:.1f} ms against the teacher's "
                     f"{te['latency_ms']:.1f}"])
-
-
-def read_points(name: str) -> list[dict]:
-    from dp_lab.studies.curves import read_curve
-
-    return read_curve(STUDIES / "flow" / name)["points"]
 
 
 def _curve(name: str) -> dict:
@@ -259,7 +254,7 @@ def test_the_curves_read_as_notebook_08_and_the_results_page_say():
 @pytest.mark.parametrize("name", ["steps_lift.json", "steps_stack.json", "steps_lift_image.json"])
 def test_the_results_page_holds_every_row_of_the_steps_studies(name):
     study = json.loads((STUDIES / name).read_text())
-    assert study["episodes"] == 50 and study["seed"] == 1_000_000
+    _steps(name)   # its episodes checked
     text = text_of(RESULTS)
     assert study["command"] in text.replace(" \\ ", " ")   # the command as run, its wrapped lines joined
     for r in study["rows"]:
@@ -321,7 +316,7 @@ def test_the_stack_flow_cells_read_as_the_results_page_says():
                     f"epsilon cells' {ev_eps[0]['successes']}/50 and {ev_eps[1]['successes']}/50"])
 
 
-def test_the_second_seeds_of_the_students_read_as_the_results_pagesays():
+def test_the_second_seeds_of_the_students_read_as_the_results_page_says():
     fresh = [_curve("lift_lowdim_reflow_fresh_curve"), _curve("lift_lowdim_reflow_fresh_seed1_curve")]
     own = [_curve("lift_lowdim_reflow_curve"), _curve("lift_lowdim_reflow_seed1_curve")]
     said = lambda c: "/".join(str(c[s]["successes"]) for s in (125, 250, 500))
