@@ -44,7 +44,7 @@ def test_outside_view_culls_only_geoms_wholly_out_of_the_pyramid():
 
 
 @needs_gl
-@pytest.mark.parametrize("task", list(TASKS))
+@pytest.mark.parametrize("task", [n for n, t in TASKS.items() if t.make_env is None])   # MuJoCo's renders
 def test_culled_frames_equal_robosuites_byte_for_byte(task):
     t = TASKS[task]
     env = make_env(task, camera_names=t.cameras, camera_size=84)

@@ -20,7 +20,7 @@ NAMES = ["lift_lowdim", "lift_image", "stack_lowdim", "stack_image", "mycobot_lo
          "stack_lowdim_transformer", "stack_lowdim_absolute", "lift_lowdim_design_delta", "lift_lowdim_design_absolute",
          "lift_lowdim_absolute_1000", "lift_lowdim_report", "can_lowdim", "square_lowdim", "square_lowdim_mh", "can_image", "square_image", "square_image_mh",
          "lift_lowdim_flow", "lift_lowdim_reflow", "lift_lowdim_reflow_250", "stack_lowdim_flow", "stack_lowdim_reflow",
-         "lift_image_flow", "lift_image_reflow"]
+         "lift_image_flow", "lift_image_reflow", "pusht_lowdim"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -46,7 +46,7 @@ REPLAYS = [("lift_lowdim", 3), ("lift_image", 1), ("stack_lowdim", 2), ("stack_i
            ("lift_lowdim_report", 1), ("can_lowdim", 2), ("square_lowdim", 1),
            ("square_lowdim_mh", 1), ("can_image", 1), ("square_image", 1), ("square_image_mh", 1),
            ("lift_lowdim_flow", 2), ("lift_lowdim_reflow", 2), ("lift_lowdim_reflow_250", 2), ("stack_lowdim_flow", 2),
-           ("stack_lowdim_reflow", 2), ("lift_image_flow", 1), ("lift_image_reflow", 1)]
+           ("stack_lowdim_reflow", 2), ("lift_image_flow", 1), ("lift_image_reflow", 1), ("pusht_lowdim", 2)]
 
 
 # the quick tier replays the first policy (4 s); the full tier every one

@@ -10,29 +10,33 @@ from dp_lab.sim.tasks.pick import run_episode
 from dp_lab.sim.rollout import DEFAULT_MAX_STEPS
 from dp_lab.sim.tasks import TASKS, get_task
 
+ROBOSUITE = [t for t in TASKS.values() if t.make_env is None]   # every task but Push-T
+
 
 def test_the_table_holds_what_the_course_used_before_it():
     """The values Lift and Stack had before the table (the shipped checkpoints' replay tests show the
     behaviour is unchanged too)."""
     assert {n: (t.max_steps, t.demo_max_steps, t.failure_phases) for n, t in TASKS.items()} == {
         "Lift": (200, 150, False), "Stack": (400, 300, True), "PickPlaceCan": (400, 300, True),
-        "NutAssemblySquare": (400, 300, True)}
-    assert DEFAULT_MAX_STEPS == {"Lift": 200, "Stack": 400, "PickPlaceCan": 400, "NutAssemblySquare": 400}
+        "NutAssemblySquare": (400, 300, True), "PushT": (300, 300, False)}
+    assert DEFAULT_MAX_STEPS == {"Lift": 200, "Stack": 400, "PickPlaceCan": 400, "NutAssemblySquare": 400, "PushT": 300}
     assert type(get_task("Lift").make_expert()) is LiftExpert
     assert type(get_task("Lift").make_expert("MyCobot")) is MyCobotLiftExpert
     assert type(get_task("Stack").make_expert("Panda")) is StackExpert
     from dp_lab.config import CAMERAS, LIFT_LOWDIM
-    for t in TASKS.values():
+    for t in ROBOSUITE:
         assert t.lowdim_keys == LIFT_LOWDIM and tuple(f"{c}_image" for c in t.cameras) == CAMERAS
         assert t.phases[-1] == "done" and len(set(t.phases)) == len(t.phases)
         assert t.max_steps > t.demo_max_steps   # a policy gets more time than an expert's attempt
+    # Push-T (tests/test_pusht.py): 300 actions at 10 Hz for both, as gym-pusht and lerobot evaluate it
+    assert get_task("PushT").make_env is not None and get_task("PushT").phases[-1] == "done"
     with pytest.raises(ValueError, match="no scripted 'Stack' expert for robot 'MyCobot'; it has: Lift"):
         get_task("Stack").make_expert("MyCobot")
-    with pytest.raises(ValueError, match="task 'Door'; there are: Lift, Stack, PickPlaceCan, NutAssemblySquare"):
+    with pytest.raises(ValueError, match="task 'Door'; there are: Lift, Stack, PickPlaceCan, NutAssemblySquare, PushT"):
         get_task("Door")
 
 
-@pytest.mark.parametrize("name", sorted(TASKS))
+@pytest.mark.parametrize("name", sorted(t.name for t in ROBOSUITE))   # Push-T's: tests/test_pusht.py
 def test_each_tasks_expert_solves_it_and_its_tracker_sees_done(name):
     task = get_task(name)
     env = make_env(task.name, **task.env_kwargs)

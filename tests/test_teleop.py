@@ -192,7 +192,8 @@ def test_a_tap_is_never_lost_and_your_own_demos_train(tmp_path):
     assert run["steps"] == 4 and Path(run["checkpoint"]).exists()
 
 
-@pytest.mark.parametrize("task,robot", [(t, "Panda") for t in sorted(TASKS)] + [("Lift", "MyCobot")])
+@pytest.mark.parametrize("task,robot", [(t, "Panda") for t in sorted(TASKS) if TASKS[t].make_env is None]
+                         + [("Lift", "MyCobot")])   # Push-T goes by mouse: test_the_page_drives_pusht_by_mouse
 def test_every_task_in_the_table_and_both_robots_can_be_driven(tmp_path, task, robot):
     from dp_lab.teleop import TeleopSession
 

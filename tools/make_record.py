@@ -39,7 +39,7 @@ def cpu_name() -> str:
     return f"{n}-core {platform.processor() or platform.machine()} CPU"
 EVAL_KEYS = ("success_rate", "successes", "episodes", "ci95", "seed_start", "mean_steps", "mean_steps_success",
              "mean_action_change", "sampler", "num_inference_steps", "n_action_steps", "episodes_per_minute",
-             "inference_ms", "failure_phases")
+             "inference_ms", "failure_phases", "mean_max_coverage")
 
 
 def data_summary(demo_hdf5: Path) -> dict:
@@ -48,8 +48,11 @@ def data_summary(demo_hdf5: Path) -> dict:
         seeds = sorted(int(d.attrs["seed"]) for d in demos)
         out = {"demos": len(demos), "demo_seeds": f"{seeds[0]}-{seeds[-1]} ({len(seeds)} successful attempts)",
                "steps": int(sum(d["actions"].shape[0] for d in demos)),
-               "action_noise": float(f["data"].attrs.get("dp_lab_action_noise", 0.0)),
-               "env": str(f["data"].attrs["env"]), "robot": json.loads(f["data"].attrs["env_info"])["robots"]}
+               "action_noise": float(f["data"].attrs.get("dp_lab_action_noise", 0.0))}
+        if "env" in f["data"].attrs:   # robosuite's demo.hdf5
+            out.update(env=str(f["data"].attrs["env"]), robot=json.loads(f["data"].attrs["env_info"])["robots"])
+        else:                          # a self-recorded task's (Push-T): no robot
+            out.update(env=json.loads(f["data"].attrs["env_args"])["env_name"], robot=None)
         style = str(f["data"].attrs.get("dp_lab_expert_style", "default"))
         expert = type(get_task(out["env"]).make_expert())
         if style != "default" and hasattr(expert, "operator_of"):   # the operators' mix, read back from the seeds

@@ -11,7 +11,7 @@ def cmd_collect(a: argparse.Namespace) -> int:
     from ..data.collect import record_demos
     r = record_demos(a.task, a.n_demos, a.out, seed_start=a.seed, robot=a.robot, max_steps=a.max_steps,
                      action_noise=a.action_noise, overwrite=a.overwrite, style=a.style,
-                     keyboard=a.keyboard)
+                     keyboard=a.keyboard, camera_names=tuple(a.camera_names), camera_size=a.camera_size)
     print(f"{r['successes']} demos ({r['attempts']} attempts, mean {sum(r['steps']) / len(r['steps']):.0f} steps) "
           f"-> {r['path']}")
     return 0
@@ -20,8 +20,12 @@ def cmd_collect(a: argparse.Namespace) -> int:
 def cmd_teleop(a: argparse.Namespace) -> int:
     from .. import safety
     from ..data.demo_files import check_appendable, env_info
+    from ..data.self_recorded import check_self_appendable
+    from ..sim.tasks import get_task
     from ..teleop.server import serve
-    safety.ready(check_appendable(a.out, a.task, env_info(a.task, a.robot)))   # --dry-run stops here
+    spec = get_task(a.task, "teleop")
+    out = check_self_appendable(a.out, spec) if spec.make_env is not None else check_appendable(a.out, a.task, env_info(a.task, a.robot))
+    safety.ready(out)   # --dry-run stops here
     serve(a.task, robot=a.robot, out=a.out, size=a.size, port=a.port, open_browser=not a.no_browser)
     return 0
 
@@ -84,6 +88,9 @@ def register(sub) -> None:
                    "summer report's demos): one key at a time, fixed steps; give --max-steps room (Lift: 400)")
     c.add_argument("--style", default=None, help="the expert's demo style, where it has styles "
                    "(NutAssemblySquare: ph, one proficient style; mh, a mixture of three operators' qualities)")
+    c.add_argument("--camera-names", nargs="*", default=[], help="a task that records itself (PushT: overhead): its "
+                   "cameras, rendered as it records (a robosuite task's come from states-to-obs)")
+    c.add_argument("--camera-size", type=whole(16, 1024), default=96, help="with --camera-names: their size in px")
     add_overwrite(c)
     c.set_defaults(func=cmd_collect)
 

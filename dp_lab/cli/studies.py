@@ -24,7 +24,8 @@ def cmd_study(a: argparse.Namespace) -> int:
         raise ValueError(f"--plot {a.plot}: the plot is written as a .png")
     own = {"data": _study_data, "film": _study_film, "toy-steps": _study_toy_steps, "design": _study_design,
            "converged": _study_converged,
-           "regression": _study_regression, "report": _study_report, "tuning": _study_tuning}   # the studies that train or read no policy
+           "regression": _study_regression, "report": _study_report, "tuning": _study_tuning,
+           "pusht-sides": _study_pusht_sides}   # the studies with a handler of their own
     if a.samplers and a.which != "steps":
         raise ValueError(f"--samplers is for study steps, not study {a.which}")
     if a.which in own:
@@ -221,6 +222,29 @@ def _study_report(a: argparse.Namespace) -> int:
         f"{c['successes_within_200']} within 200 actions"), rows="rows")
 
 
+def _study_pusht_sides(a: argparse.Namespace) -> int:
+    from .. import safety
+    from ..policy.checkpoint import load_policy
+    from ..studies.pusht_sides import plot_sides, sides_study
+    from ..studies.regression import train_regression
+    if not a.checkpoint or len(a.checkpoint) != 1:
+        raise ValueError("study pusht-sides takes one --checkpoint: the Push-T diffusion policy")
+    reads = [a.checkpoint[0], a.dataset]
+    json_out, plot_out = (safety.Output(a.json, "study", a.overwrite, reads=reads),
+                          safety.Output(a.plot, "plot", a.overwrite, reads=reads))
+    safety.ready(json_out, plot_out)
+    policy = load_policy(a.checkpoint[0])
+    if policy.cfg.data.task != "PushT":
+        raise ValueError(f"study pusht-sides: {a.checkpoint[0]} is a {policy.cfg.data.task} policy, not Push-T")
+    policies = {"diffusion": policy}
+    if a.dataset:   # the MSE baseline on the same data, config and horizons
+        policies["regression"] = train_regression(policy.cfg, a.dataset, steps=a.baseline_steps, seed=a.seeds[0])
+    out = sides_study(policies, starts=a.episodes, rollouts=a.rollouts, workers=a.workers)
+    return _write_study(a, json_out, plot_out, "pusht-sides", out, plot_sides, lambda p: (
+        f"{p['name']:>10}: left {p['left']['count']}, right {p['right']['count']}, neither {p['neither']['count']}, "
+        f"switched {p['switched']['count']}, success {p['success']['count']} of {p['rollouts']}"), rows="policies")
+
+
 def _rate(c: dict) -> str:
     return f"{c['successes']}/{c['episodes']} = {c['success_rate']:.0%} (95% CI {c['ci95'][0]:.0%}-{c['ci95'][1]:.0%})"
 
@@ -277,9 +301,11 @@ def register(sub) -> None:
                     "(dp_lab.studies.regression). report: the summer report's 6 demos recorded by keyboard or by the "
                     "expert, trained on the report's budget or the course's (dp_lab.studies.report). tuning: the "
                     "same lr x warm-up sweep (and DP-T's attention dropout) for each --backbones on each --tasks, "
-                    "--train-steps a setting, read on --study-episodes; held settings skipped (dp_lab.studies.tuning).")
+                    "--train-steps a setting, read on --study-episodes; held settings skipped (dp_lab.studies.tuning). "
+                    "pusht-sides: which way round the T a Push-T --checkpoint goes from --episodes both-sides starts, "
+                    "--rollouts each, beside the MSE baseline trained on --dataset (dp_lab.studies.pusht_sides).")
     c.add_argument("which", choices=["horizon", "steps", "modes", "data", "film", "toy-steps", "design", "converged",
-                                          "regression", "report", "tuning"])
+                                     "regression", "report", "tuning", "pusht-sides"])
     c.add_argument("--checkpoint", nargs="+", default=None, help="horizon, steps, modes: the policy studied; "
                    "steps --samplers: each policy compared")
     c.add_argument("--samplers", nargs="+", metavar="SAMPLER:STEPS", default=None,
@@ -302,7 +328,7 @@ def register(sub) -> None:
                    "(a rerun reads back the cells that finished)")
     c.add_argument("--values", type=whole(1, 100_000), nargs="*", default=None,
                    help="T_a values (horizon; default 1 2 4 8 15) or DDIM step counts (steps; default 1 2 5 10 100)")
-    c.add_argument("--dataset", default=None, help="modes: the dataset the regression baseline trains on")
+    c.add_argument("--dataset", default=None, help="modes, pusht-sides: the regression baseline's data")
     c.add_argument("--tasks", nargs="+", default=["Stack", "Lift"], help="design, regression, tuning: the tasks")
     c.add_argument("--budget", nargs="+", metavar="TASK=SECONDS", default=[],
                    help="design: seconds of one core each cell trains for, per task, e.g. Stack=360 Lift=180")
@@ -319,8 +345,8 @@ def register(sub) -> None:
                    help="design, tuning: the backbones of the grid")
     c.add_argument("--spaces", nargs="+", choices=["delta", "absolute"], default=["delta", "absolute"],
                    help="design, regression: the action spaces of the grid")
-    c.add_argument("--max-steps", type=whole(1, 100_000), default=None,
-                   help="design, report: actions per episode (default: the task's, Lift 200, Stack 400; report 400)")
+    c.add_argument("--max-steps", type=whole(1, 100_000), default=None, help="design, report: actions per episode "
+                   "(default: the task's, Lift 200, Stack 400; report 400)")
     c.add_argument("--baseline-steps", type=whole(1, 10_000_000), default=3000,
                    help="modes, regression: regression training steps")
     c.add_argument("--cells", nargs="*", default=[], metavar="CELL", help="converged: cells to train and measure, "
@@ -329,6 +355,7 @@ def register(sub) -> None:
     c.add_argument("--curves", default=None, help="converged, regression: where each cell's curve and "
                    "evaluation are kept, and read back (default data/studies/curves); tuning: each setting's "
                    "curve (default data/studies/tuning)")
+    c.add_argument("--rollouts", type=whole(1, 10_000), default=10, help="pusht-sides: rollouts from each start")
     c.add_argument("--json", required=True)
     c.add_argument("--plot", required=True, help="a .png")
     add_overwrite(c)

@@ -91,6 +91,17 @@ PRESETS: dict[str, Config] = {
                                      obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
                                      train=TrainConfig(batch_size=64, num_steps=2000, warmup_steps=100, betas=(0.9, 0.95)),
                                      name="lift_image_transformer"),
+    # Push-T (dp_lab.sim.tasks.pusht) from states: the agent's position and the T's eight corners, the
+    # paper's horizons at 10 Hz (T_o = 2, T_p = 16, T_a = 8) and the lift_lowdim network.
+    "pusht_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                           obs=ObsConfig(lowdim_keys=("agent_pos", "block_keypoints")),
+                           train=TrainConfig(num_steps=6000), data=DataConfig(task="PushT"), name="pusht_lowdim"),
+    # Push-T from the overhead camera (96 px, randomly cropped to 84 as the paper does) and the agent's
+    # position: the lift_image network with T_a = 8 at 10 Hz, batch 64.
+    "pusht_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
+                          obs=ObsConfig(lowdim_keys=("agent_pos",), image_keys=("overhead_image",), crop_size=84),
+                          train=TrainConfig(batch_size=64, num_steps=8000, warmup_steps=100),
+                          data=DataConfig(task="PushT"), name="pusht_image"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
                     train=TrainConfig(lr=1e-4, warmup_steps=500, num_steps=100_000), name="paper"),

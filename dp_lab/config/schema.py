@@ -50,7 +50,8 @@ BACKBONES = ("unet", "transformer")
 # also be "sample" or "v_prediction"), or "flow", a velocity on straight paths (FlowConfig, dp_lab.core.flow).
 OBJECTIVES = ("epsilon", "flow")
 # What the policy's actions command (DataConfig.action_space), and where a replay buffer keeps them:
-#   "delta":    OSC deltas (7,) [dx, dy, dz, dax, day, daz, gripper] in [-1, 1], buffer key "action";
+#   "delta":    the env's own recorded action, buffer key "action": robosuite's OSC deltas (7,) [dx, dy,
+#               dz, dax, day, daz, gripper] in [-1, 1]; Push-T's target position (2,) in px;
 #   "absolute": OSC goals (10,) [x, y, z, rotation 6D (6), gripper] in the robot base frame, buffer key
 #               "action_abs" (written by states-to-obs, see dp_lab.sim.absolute). The rotation 6D
 #               entries (ABSOLUTE_ROT_DIMS) already lie in [-1, 1] and are left unnormalised, as the

@@ -25,13 +25,9 @@ import numpy as np
 from .. import safety
 from ..config.checks import check_count
 from .demo_files import env_info
-from .hdf5 import MAX_DEMOS, DatasetError, stamp_recording, write_demo
+from .hdf5 import MAX_DEMOS, CollectionError, DatasetError, stamp_recording, write_demo
 
 __all__ = ["CollectionError", "read_episode", "gather_demos", "record_demos"]
-
-
-class CollectionError(RuntimeError):
-    """Too few scripted demos succeeded; nothing was written."""
 
 
 def read_episode(ep_dir: str | os.PathLike) -> dict | None:
@@ -147,10 +143,29 @@ def _expert(task: str, robot: str, kwargs: dict, keyboard: bool):
     return expert
 
 
+def _check_record(spec, n_demos, seed_start, max_steps, action_noise, style, keyboard, camera_names, robot) -> None:
+    """``record_demos``'s arguments, each refused in one line before any work."""
+    check_count("n_demos", n_demos, 1, MAX_DEMOS)
+    check_count("seed_start", seed_start, 0, 2**31 - 1)
+    if max_steps is not None:
+        check_count("max_steps", max_steps, 1, 100_000)
+    if not (np.isfinite(action_noise) and 0 <= action_noise <= 1):
+        raise ValueError(f"action_noise must be in [0, 1] (a std in action units), got {action_noise}")
+    if style is not None:
+        styles = getattr(type(spec.make_expert(robot)), "STYLES", ())
+        if style not in styles:
+            raise ValueError(f"record_demos: style {style!r} is not one of the {spec.name} expert's styles "
+                             f"({', '.join(styles) or 'it has none'})")
+    if camera_names and spec.make_env is None:
+        raise ValueError(f"record_demos: {spec.name}'s cameras are rendered from the recorded states by states-to-obs")
+    if spec.make_env is not None and (action_noise or style or keyboard):
+        raise ValueError(f"record_demos: {spec.name} records its expert as it is: no action_noise, style or keyboard")
+
+
 def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_start: int = 0,
                  robot: str = "Panda", max_steps: int | None = None, max_attempts: int | None = None,
                  action_noise: float = 0.0, overwrite: bool = False, progress: bool = True,
-                 style: str | None = None, keyboard: bool = False) -> dict:
+                 style: str | None = None, keyboard: bool = False, camera_names=(), camera_size: int = 96) -> dict:
     """Record ``n_demos`` successful scripted demos of ``task`` into a robosuite ``demo.hdf5``.
 
     Episode ``seed_start + i`` is attempt ``i``; a failed attempt is skipped (robosuite keeps only
@@ -161,7 +176,9 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     ``keyboard`` records the way robosuite's keyboard teleop does (the summer report's demos): the
     expert's commands squeezed through a keyboard, one key at a time, fixed steps
     (:class:`dp_lab.sim.tasks.keyboard.KeyboardLikeExpert` at its ``KEYBOARD_STEPS``); its demos are about
-    four times as long, so give ``max_steps`` room (Lift: 400).
+    four times as long, so give ``max_steps`` room (Lift: 400). A task that records itself (Push-T,
+    :mod:`.self_recorded`) writes its observations as it goes, ``camera_names`` at ``camera_size`` px too;
+    a robosuite task's cameras are rendered afterwards, by states-to-obs.
     Returns {"path", "seeds", "attempts", "successes", "steps"}.
     """
     from tqdm.auto import tqdm
@@ -171,18 +188,14 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     from ..sim.tasks import get_task
 
     spec = get_task(task, "record_demos")
-    check_count("n_demos", n_demos, 1, MAX_DEMOS)
-    check_count("seed_start", seed_start, 0, 2**31 - 1)
-    if max_steps is not None:
-        check_count("max_steps", max_steps, 1, 100_000)
-    if not (np.isfinite(action_noise) and 0 <= action_noise <= 1):
-        raise ValueError(f"action_noise must be in [0, 1] (a std in action units), got {action_noise}")
+    _check_record(spec, n_demos, seed_start, max_steps, action_noise, style, keyboard, camera_names, robot)
     expert_kwargs = {} if style is None else {"style": style}
-    if style is not None:
-        styles = getattr(type(spec.make_expert(robot)), "STYLES", ())
-        if style not in styles:
-            raise ValueError(f"record_demos: style {style!r} is not one of the {task} expert's styles "
-                             f"({', '.join(styles) or 'it has none'})")
+    if spec.make_env is not None:   # not a robosuite env (Push-T): it records itself, observations included
+        from .self_recorded import record_self
+        out = safety.as_output(out_path, "demo", overwrite=overwrite)
+        safety.ready(out)
+        return record_self(spec, n_demos, out, seed_start=seed_start, max_steps=max_steps, max_attempts=max_attempts,
+                           camera_names=camera_names, camera_size=camera_size, progress=progress)
     from ..sim.setup import check_robot
     check_robot(robot, "record_demos")              # an unknown --robot is refused before --dry-run's plan
     out = safety.as_output(out_path, "demo", overwrite=overwrite)

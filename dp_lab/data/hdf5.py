@@ -19,7 +19,7 @@ from typing import Iterator, Sequence
 import h5py
 import numpy as np
 
-__all__ = ["DatasetError", "MAX_DEMOS", "MAX_ABS_VALUE", "ROBOSUITE_ENV_TYPE", "open_hdf5", "demo_keys",
+__all__ = ["DatasetError", "CollectionError", "MAX_DEMOS", "MAX_ABS_VALUE", "ROBOSUITE_ENV_TYPE", "open_hdf5", "demo_keys",
            "check_demos", "check_model_file", "read_env_args", "json_attr", "iter_demos", "check_values", "source_stamp", "write_demo",
            "stamp_recording"]
 
@@ -29,6 +29,10 @@ ROBOSUITE_ENV_TYPE = 1  # robomimic's EnvType.ROBOSUITE_TYPE
 
 class DatasetError(ValueError):
     """A dataset file that can't be used, with the file, demo and key it is about."""
+
+
+class CollectionError(RuntimeError):
+    """Too few scripted demos succeeded; nothing was written (``collect``, :mod:`.collect`)."""
 
 
 MAX_DEMOS = 100_000   # a sane cap on demo counts and indices
@@ -65,16 +69,18 @@ def demo_keys(f: h5py.File) -> list[str]:
 def check_demos(f: h5py.File, need_obs: Sequence[str] = ()) -> list[str]:
     """Check every demo has model_file, states and actions of the same length (and ``need_obs`` keys)."""
     keys = demo_keys(f)
+    mujoco = f["data"].attrs.get("dp_lab_recorder") != "task"   # a self-recorded task (Push-T) has no MJCF model
     for k in keys:
         g = f["data"][k]
         where = f"{f.filename}: data/{k}"
-        if "model_file" not in g.attrs:
+        if mujoco and "model_file" not in g.attrs:
             raise DatasetError(f"{where}: no 'model_file' attribute (the MJCF XML the demo ran in). "
                                "robosuite's DataCollectionWrapper records it; re-record the demo with it.")
         for key in ("states", "actions"):
             if key not in g:
                 raise DatasetError(f"{where}: no '{key}' dataset")
-        check_model_file(g.attrs["model_file"], where)
+        if mujoco:
+            check_model_file(g.attrs["model_file"], where)
         for key in ("states", "actions"):
             _check_claimed(g[key], f"{where}/{key}")
         n_s, n_a = g["states"].shape[0], g["actions"].shape[0]

@@ -33,6 +33,7 @@ import re
 import numpy as np
 
 from .render import apply_render_settings, without_multisampling
+from .seeding import reset_seeded
 from .setup import absolute_controller_config, check_make_args, gl_error, import_robosuite, is_gl_failure
 
 __all__ = ["TRAIN_SEEDS_START", "EVAL_SEEDS_START", "train_seed", "eval_seed", "make_env",
@@ -71,7 +72,8 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
     """Build a robosuite env the way the whole course uses it.
 
     Args:
-        task: a robosuite env name; dp_lab's experts cover ``"Lift"`` and ``"Stack"``.
+        task: a robosuite env name, or a task of :data:`dp_lab.sim.tasks.TASKS` with its own factory
+            (``"PushT"``: the arguments it has no use for, such as ``robot``, are ignored there).
         robot: a robosuite robot name.
         camera_names: cameras to render into the observations as ``<name>_image``, (H, W, 3) uint8 with
             H = W = ``camera_size``. Empty (the default) means no renderer at all: fastest.
@@ -98,6 +100,11 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
         RuntimeError: wrong mujoco/robosuite versions, or no working OpenGL for camera rendering.
     """
     camera_names = (camera_names,) if isinstance(camera_names, str) else tuple(camera_names)
+    from .tasks import TASKS
+    own = getattr(TASKS.get(task), "make_env", None)
+    if own is not None:   # a task that is not a robosuite env (Push-T) makes its own
+        return own(robot=robot, camera_names=camera_names, camera_size=camera_size,
+                   control_freq=None if control_freq == 20 else control_freq, action_space=action_space, **kwargs)
     _check_make_env(camera_size, control_freq, action_space, kwargs)
     if action_space == "absolute":
         kwargs["controller_configs"] = absolute_controller_config(robot)
@@ -175,48 +182,6 @@ def camera_names_of(task: str, robot: str = "Panda") -> tuple[str, ...]:
 # ---------------------------------------------------------------------------------------------------
 # Resets
 # ---------------------------------------------------------------------------------------------------
-
-def _reseed(generator: np.random.Generator, seed_seq: np.random.SeedSequence) -> None:
-    """Reseed ``generator`` in place, so every object holding a reference to it sees the new stream."""
-    generator.bit_generator.state = type(generator.bit_generator)(seed_seq).state
-
-
-def _placement_generators(sampler):
-    """Every generator a (possibly composite) placement sampler draws from."""
-    if sampler is None:
-        return
-    if getattr(sampler, "rng", None) is not None:
-        yield sampler.rng
-    for child in getattr(sampler, "samplers", {}).values():
-        yield from _placement_generators(child)
-
-
-def reset_seeded(env, seed: int) -> dict:
-    """Reset ``env`` to episode ``seed``: same seed, same cube placement and robot init noise.
-
-    robosuite 1.5.2 draws both from ``env.rng`` (made once at build; ``np.random.seed`` does not reach
-    it), and the placement sampler keeps its own reference to that generator. We reseed ``env.rng``
-    in place (which the default sampler shares), and any other generator a custom sampler holds with
-    a stream derived from the same seed. Fast render settings are re-applied afterwards.
-
-    Returns:
-        the observation dict from ``env.reset()``.
-    """
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"reset_seeded: seed must be an int >= 0, got {seed!r}.")
-    others = []
-    for gen in _placement_generators(getattr(env, "placement_initializer", None)):
-        if gen is not env.rng and all(gen is not g for g in others):
-            others.append(gen)
-    main_seq, *other_seqs = np.random.SeedSequence(int(seed)).spawn(1 + len(others))
-    _reseed(env.rng, main_seq)
-    for gen, sub in zip(others, other_seqs):
-        _reseed(gen, sub)
-    obs = env.reset()
-    if getattr(env, "_dp_lab_fast_render", False) and apply_render_settings(env) and env.hard_reset:
-        obs = env._get_observations(force_update=True)  # the hard reset rendered with a fresh context
-    return obs
-
 
 def reset_from_xml(env, xml_string: str) -> dict:
     """``env.reset_from_xml_string`` (which rebuilds the sim and render context), then re-apply render

@@ -82,7 +82,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=Non
         dict with
             seed (int), success (bool: solved within ``max_steps``), steps (int: actions to the first
             success, or all of them), first_success_step (int | None: 1-based), tail_steps (int run),
-            eef_pos: (steps + tail + 1, 3) float, row 0 at the reset,
+            eef_pos: (steps + tail + 1, 3) float, row 0 at the reset (Push-T: the agent's (x, y), env.eef_key),
             actions: (steps + tail, D_a) float, the actions executed,
             action_change (float): :func:`action_change` of the first ``steps`` actions (an absolute
                 policy's: of its position goals, in m; see CHANGE_DIMS),
@@ -98,7 +98,8 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=Non
     keys = tuple(policy.obs_keys)
     obs, history, space = _start(env, policy, seed, keys, noise_seed)
     frames = [render_view(env, view, video_size)] if view is not None else None
-    eef = [np.array(obs["robot0_eef_pos"], dtype=np.float64)]
+    eef_key = getattr(env, "eef_key", "robot0_eef_pos")   # Push-T's agent: "agent_pos"
+    eef = [np.array(obs[eef_key], dtype=np.float64)]
     chunks, plan_times, executed = [], [], []
     plan: np.ndarray | None = None
     if on_step is not None:
@@ -114,7 +115,7 @@ def run_rollout(env, policy: Policy, seed: int, max_steps: int, video_camera=Non
         raw, _, _, _ = env.step(action)
         obs = format_obs(raw)
         history.push(obs)
-        eef.append(np.array(obs["robot0_eef_pos"], dtype=np.float64))
+        eef.append(np.array(obs[eef_key], dtype=np.float64))
         if frames is not None:
             frames.append(render_view(env, view, video_size))
         if on_step is not None:
@@ -212,7 +213,7 @@ def play_episode(env, policy, task: str, seed: int, filmed: bool, max_steps: int
     """One evaluation episode: (its per_episode row, its video or None, total plan ms, plans made).
 
     The row is {seed, success, steps, action_change}, plus failure_phase for a task with failure
-    phases (Stack); the video {seed, success, phase, frames} when ``filmed``. Everything an episode
+    phases (Stack) and max_<score> for a scored one (Push-T: max_coverage); the video {seed, success, phase, frames} when ``filmed``. Everything an episode
     gives depends on ``seed`` alone (:func:`run_rollout` reseeds the env and torch), not on which
     episodes the env played before, so episodes may run in any process in any order.
     """
@@ -223,9 +224,20 @@ def play_episode(env, policy, task: str, seed: int, filmed: bool, max_steps: int
         tracker = spec.tracker()
     if tracker is not None:
         tracker.reset()
+    best = []   # the task's score (Push-T: coverage) after the reset and every action
+    score = getattr(spec, "score", None)
+
+    def on_step(e):
+        if tracker is not None:
+            tracker(e)
+        if score is not None:
+            best.append(float(score(e)))
+
     r = run_rollout(env, policy, seed, max_steps, video_camera=video_camera if filmed else None,
-                    video_size=video_size, on_step=tracker)
+                    video_size=video_size, on_step=on_step if tracker is not None or score is not None else None)
     ep = dict(seed=int(seed), success=bool(r["success"]), steps=int(r["steps"]), action_change=r["action_change"])
+    if score is not None:
+        ep[f"max_{spec.score_name}"] = max(best)
     if spec is not None and spec.failure_phases:
         ep["failure_phase"] = None if r["success"] else tracker.furthest
     video = None

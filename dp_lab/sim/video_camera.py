@@ -74,6 +74,8 @@ def resolve_view(env, camera, size: int, where: str = "run_rollout"):
     """
     if not isinstance(size, (int, np.integer)) or size <= 0:
         raise ValueError(f"{where}: video_size must be a positive int (pixels), got {size!r}.")
+    if hasattr(env, "render_view"):   # a task that films itself (Push-T's one view of the table)
+        return env.render_view
     if not getattr(env, "has_offscreen_renderer", False) or env.sim._render_context_offscreen is None:
         raise RuntimeError(f"{where}: video_camera={camera!r} needs an env with an offscreen renderer; this "
                            f"one renders nothing. Make it with make_env(task, camera_names=(...)) or "
@@ -92,6 +94,8 @@ def resolve_view(env, camera, size: int, where: str = "run_rollout"):
 
 def render_view(env, view, size: int) -> np.ndarray:
     """(size, size, 3) uint8, upright, from ``view`` (from :func:`resolve_view`)."""
+    if callable(view):
+        return view(size)
     if isinstance(view, str):
         return np.ascontiguousarray(env.sim.render(width=size, height=size, camera_name=view)[::-1])
     from robosuite.utils import binding_utils

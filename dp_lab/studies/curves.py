@@ -144,6 +144,7 @@ def learning_curve(run: str | os.PathLike, episodes: int = 20, seed: int | None 
                  "mean_steps": ev["mean_steps"], "failure_phases": ev.get("failure_phases"),
                  "per_episode": [{k: e[k] for k in ("seed", "success", "steps")} for e in ev["per_episode"]],
                  "machine": ev.get("machine")}
+        point.update({k: v for k, v in ev.items() if k.startswith("mean_max_")})   # a scored task's (Push-T: coverage)
         res["points"].append(point)
         lo, hi = point["ci95"]
         log(f"step {step:>7}: {point['successes']}/{point['episodes']} = {point['success_rate']:.0%} "

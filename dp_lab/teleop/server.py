@@ -23,8 +23,7 @@ import webbrowser
 from pathlib import Path
 from urllib.parse import parse_qs
 
-from .controls import HELP
-from .session import TeleopSession
+from .pointer import config_message, open_session
 
 __all__ = ["serve", "TeleopServer"]
 
@@ -34,14 +33,15 @@ FILES = {"/": ("page.html", "text/html"), "/teleop.js": ("teleop.js", "text/java
 
 
 class TeleopServer:
-    """A TeleopSession behind an HTTP + WebSocket server on 127.0.0.1:``port`` (0: any free port)."""
+    """A TeleopSession (a PointerSession for Push-T) behind an HTTP + WebSocket server on 127.0.0.1:``port``
+    (0: any free port)."""
 
     def __init__(self, port: int = 8765, **session_kwargs):
         from websockets.sync.server import serve as ws_serve
 
         self.clients: set = set()
         self.lock = threading.Lock()
-        self.session = TeleopSession(on_frame=self._frame, **session_kwargs)
+        self.session = open_session(on_frame=self._frame, **session_kwargs)   # by mouse for Push-T, else keys
         try:
             self.server = ws_serve(self._client, "127.0.0.1", port, process_request=self._http, compression=None,
                                    max_size=2**20)
@@ -93,7 +93,7 @@ class TeleopServer:
                 try:
                     msg = json.loads(text) if isinstance(text, str) else None
                     if isinstance(msg, dict) and msg.get("type") == "hello":
-                        self._send(ws, json.dumps({"type": "config", "help": HELP, "size": self.session.size}))
+                        self._send(ws, json.dumps(config_message(self.session)))
                         msg = {"type": "frame"}
                     self.session.send(msg)
                 except ValueError as exc:   # bad JSON or a message off the schema: this client is told

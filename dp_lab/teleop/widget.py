@@ -4,6 +4,7 @@
     w = TeleopWidget(task="Lift", out="demos/human.hdf5", size=128)
     w                                   # click the view, hold W, A, S, D, R, F; space closes the gripper
     w.close()                           # stops the simulator thread
+    TeleopWidget(task="PushT", out="demos/pusht_human.hdf5", size=256)   # press and drag: the agent follows
 
 On Colab, custom widgets need Colab's custom widget manager; the widget turns it on itself. Frames travel over the kernel's comm channel as JPEG
 buffers; ``benchmarks/bench_teleop.py`` measures what that costs.
@@ -17,8 +18,7 @@ from pathlib import Path
 import anywidget
 import traitlets
 
-from .controls import HELP
-from .session import TeleopSession
+from .pointer import config_message, open_session
 
 __all__ = ["TeleopWidget"]
 
@@ -39,7 +39,8 @@ def _colab_widgets_on() -> bool:
 
 
 class TeleopWidget(anywidget.AnyWidget):
-    """A live camera view you drive with the keyboard or a gamepad; saved episodes go to ``out``.
+    """A live camera view you drive with the keyboard or a gamepad (Push-T: with the mouse); saved
+    episodes go to ``out``.
 
     Takes :class:`~dp_lab.teleop.session.TeleopSession`'s arguments (task, robot, out, size, camera,
     controls, max_steps). ``status`` holds the last episode status the view showed.
@@ -53,13 +54,13 @@ class TeleopWidget(anywidget.AnyWidget):
                  size: int = 128, **session_kwargs):
         _colab_widgets_on()
         super().__init__()
-        self.session = TeleopSession(task, robot, out, size, on_frame=self._frame, **session_kwargs)
+        self.session = open_session(task, robot=robot, out=out, size=size, on_frame=self._frame, **session_kwargs)
         self.on_msg(self._on_msg)
 
     def _on_msg(self, _widget, content: dict, _buffers) -> None:
         try:
             if isinstance(content, dict) and content.get("type") == "hello":
-                self.send({"type": "config", "help": HELP, "size": self.session.size})
+                self.send(config_message(self.session))
                 content = {"type": "frame"}
             self.session.send(content)
         except ValueError as exc:   # a message off the schema (dp_lab.teleop.messages): the front end is told

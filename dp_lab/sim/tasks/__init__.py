@@ -6,7 +6,8 @@
     >>> stack.make_expert()                # the scripted expert (make_expert("MyCobot") on the myCobot)
     >>> stack.tracker()                    # a PhaseTracker over stack.phases; "done" is success
 
-A task is a robosuite env (``name``, plus ``env_kwargs`` for :func:`dp_lab.sim.envs.make_env`), a
+A task is a robosuite env (``name``, plus ``env_kwargs`` for :func:`dp_lab.sim.envs.make_env`) or an
+env with its own factory (``make_env``: Push-T, a 2D pymunk scene), a
 scripted expert per robot, how far an episode got (``phase_of`` over ``phases``, read from the
 simulator; :mod:`dp_lab.sim.phases`), the episode lengths for evaluation and for recording demos,
 and the observations its presets read. Adding a task is one entry in :data:`TASKS`, with its expert
@@ -21,6 +22,8 @@ from typing import Callable, Mapping
 from ..phases import LIFT_PHASES, STACK_PHASES, PhaseTracker, lift_phase, stack_phase
 from .can import CAN_PHASES, CanExpert, can_phase
 from .lift import LiftExpert, MyCobotLiftExpert
+from .pusht import CAMERA as PUSHT_CAMERA, PUSHT_PHASES, make_pusht, pusht_phase
+from .pusht_expert import PushTExpert
 from .square import SQUARE_PHASES, SquareExpert, square_phase
 from .stack import StackExpert
 
@@ -42,6 +45,11 @@ class Task:
     lowdim_keys: tuple[str, ...] = LOWDIM     # the low-dim presets' observation keys
     cameras: tuple[str, ...] = CAMERAS        # the image presets' cameras
     env_kwargs: Mapping = field(default_factory=dict)   # extra robosuite.make arguments
+    make_env: Callable | None = None          # the env's own factory for a task not built on robosuite (Push-T):
+                                              # make_env(task) calls it, and collect records through the env itself
+    score: Callable[[object], float] | None = None   # a graded outcome read after every step (env -> float);
+    score_name: str = ""                      # evaluations record its maximum per episode as max_<score_name>
+    control_freq: int = 20                    # actions a second
 
     def make_expert(self, robot: str | None = None, **kwargs):
         """The scripted expert on ``robot``: its own where it has one (the myCobot's Lift), else the
@@ -70,6 +78,11 @@ TASKS: dict[str, Task] = {t.name: t for t in (
     # the paper's "Square" (dp_lab.sim.tasks.square): ~170 expert steps; 20 s, as Can
     Task("NutAssemblySquare", {None: SquareExpert}, square_phase, SQUARE_PHASES, max_steps=400,
          demo_max_steps=300, failure_phases=True),
+    # the paper's Push-T (dp_lab.sim.tasks.pusht, gym-pusht): ~190 expert actions at 10 Hz; 300 (30 s), as
+    # gym-pusht and lerobot evaluate it; scored by the T's coverage of its target
+    Task("PushT", {None: PushTExpert}, pusht_phase, PUSHT_PHASES, max_steps=300, demo_max_steps=300,
+         lowdim_keys=("agent_pos", "block_keypoints"), cameras=(PUSHT_CAMERA,), make_env=make_pusht,
+         score=lambda env: env.coverage(), score_name="coverage", control_freq=10),
 )}
 
 

@@ -244,7 +244,7 @@ def run_episode(env, expert, seed: int, max_steps: int = 300, extra_steps: int =
     """
     if max_steps <= 0:
         raise ValueError(f"run_episode: max_steps must be > 0, got {max_steps}.")
-    from ..envs import reset_seeded   # here: the experts (and the task table) import without robosuite's GL set-up
+    from ..seeding import reset_seeded   # here: the experts (and the task table) import without robosuite's GL set-up
 
     obs = reset_seeded(env, seed)
     expert.reset(obs, expert_rng(seed))

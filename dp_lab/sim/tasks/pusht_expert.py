@@ -10,7 +10,8 @@ the T's corners nearest the target's::
     push         4 actions along the normal, then plan again
 
 Going round is where Push-T's two modes come from. When the chosen point is on the far side of the
-T, the walk goes round it counter-clockwise ("left") or clockwise ("right"). The expert takes the
+T, the walk goes round it clockwise on the screen ("left": the agent, facing the T, veers left) or
+counter-clockwise ("right"). The expert takes the
 shorter way when one is clearly shorter (by more than ``SIDE_MARGIN``), and otherwise tosses a
 coin from its episode generator, so the demos hold both ways round in about equal numbers. Each
 walk's side is kept in ``sides`` (the first in ``first_side``).
@@ -82,11 +83,12 @@ class PushTExpert:
         self._world = PushT()              # a private copy of the physics, for trying pushes
         self._pts, self._normals = _candidates()
         self.phase, self.done, self.retries = "push", False, 0
+        self._banned: set[int] = set()
 
     def reset(self, obs: dict, rng: np.random.Generator) -> None:
         self.rng = rng
         self.plan: dict | None = None
-        self.side: int | None = None       # +1 left (counter-clockwise), -1 right, during a walk round
+        self.side: int | None = None       # +1 counter-clockwise on the screen ("right"), -1 clockwise ("left")
         self.sides: list[str] = []
         self._banned: set[int] = set()     # candidates the walk could not reach from here
         self._trail: list[np.ndarray] = []
@@ -148,27 +150,49 @@ class PushTExpert:
             near = np.array(nearest_points(t, Point(agent))[0].coords[0])
             away = agent - near
             return agent + away / max(float(np.linalg.norm(away)), 1e-6) * 10.0
-        hull = t.convex_hull.buffer(ROUND, join_style=2)
-        centre = np.array(t.centroid.coords[0])
-        ring = np.array(hull.exterior.coords[:-1])
-        here = np.arctan2(-(agent[1] - centre[1]), agent[0] - centre[0])
-        ang = np.arctan2(-(ring[:, 1] - centre[1]), ring[:, 0] - centre[0])
+        ring, centre, here, ang = self._ring(agent, t)
         if self.side is None:
-            there = np.arctan2(-(pre[1] - centre[1]), pre[0] - centre[0])
-            ccw = (there - here) % (2 * np.pi)           # the angle to go counter-clockwise
-            inside = np.all((ring > 18) & (ring < 494), axis=1)
-            passes = {1: ((ang - here) % (2 * np.pi)) < ccw, -1: ((here - ang) % (2 * np.pi)) < 2 * np.pi - ccw}
-            open_ = [side for side in (1, -1) if inside[passes[side]].all()]   # a way round the walls don't block
+            ccw, open_ = self._ways(agent, pre, t)
             if len(open_) == 1:
                 self.side = open_[0]
             elif abs(ccw - (2 * np.pi - ccw)) > SIDE_MARGIN:
                 self.side = 1 if ccw < np.pi else -1
             else:
                 self.side = 1 if self.rng.random() < 0.5 else -1
-            self.sides.append("left" if self.side > 0 else "right")
+            self.sides.append("right" if self.side > 0 else "left")
         ahead = (self.side * (ang - here)) % (2 * np.pi)
         ahead[ahead < np.deg2rad(15)] += 2 * np.pi       # a corner just passed is behind
         return self._toward(agent, ring[int(np.argmin(ahead))], WALK)
+
+    @staticmethod
+    def _ring(agent, t):
+        """The walk's corners round T outline ``t``, its centre, and the angles of the agent and the corners."""
+        ring = np.array(t.convex_hull.buffer(ROUND, join_style=2).exterior.coords[:-1])
+        centre = np.array(t.centroid.coords[0])
+        here = np.arctan2(-(agent[1] - centre[1]), agent[0] - centre[0])
+        return ring, centre, here, np.arctan2(-(ring[:, 1] - centre[1]), ring[:, 0] - centre[0])
+
+    def _ways(self, agent, pre, t) -> tuple[float, list[int]]:
+        """(the angle to ``pre`` counter-clockwise round the T, the ways round (+1, -1) the walls leave open)."""
+        ring, centre, here, ang = self._ring(agent, t)
+        there = np.arctan2(-(pre[1] - centre[1]), pre[0] - centre[0])
+        ccw = float((there - here) % (2 * np.pi))
+        inside = np.all((ring > 18) & (ring < 494), axis=1)
+        passes = {1: ((ang - here) % (2 * np.pi)) < ccw, -1: ((here - ang) % (2 * np.pi)) < 2 * np.pi - ccw}
+        return ccw, [side for side in (1, -1) if inside[passes[side]].all()]
+
+    def ways_round(self, obs: dict) -> dict:
+        """How the first walk from ``obs`` can go: {"direct": the way to the first push is clear, "open":
+        the ways round the walls leave open ("left", "right"), "coin": both open and neither clearly
+        shorter, so the expert would toss a coin}. A start with ``coin`` is one where both sides are valid."""
+        from shapely.geometry import LineString
+        agent, pose = np.asarray(obs["agent_pos"], float), np.asarray(obs["block_pose"], float)
+        plan, t = self._try(agent, pose), self._outline(pose)
+        direct = not LineString([agent, plan["pre"]]).intersects(t.buffer(AGENT_RADIUS - 1.0))
+        ccw, open_ = self._ways(agent, plan["pre"], t)
+        names = ["right" if side > 0 else "left" for side in open_]
+        return {"direct": bool(direct), "open": names,
+                "coin": bool(not direct and len(open_) == 2 and abs(ccw - (2 * np.pi - ccw)) <= SIDE_MARGIN)}
 
     @staticmethod
     def _toward(a, b, most: float) -> np.ndarray:

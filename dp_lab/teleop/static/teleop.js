@@ -3,8 +3,9 @@
 // gives a `model` over a WebSocket). It only reports what is held; dp_lab/teleop/controls.py turns
 // that into actions, and dp_lab/teleop/session.py steps the robot.
 //
-// model.send(msg)                         -> {type: "hello" | "input" | "toggle" | "reset" | "discard" | "save"}
-// model.on("msg:custom", (msg, buffers))  <- {type: "config", help, size} | {type: "frame", status} + [jpeg]
+// model.send(msg)                         -> {type: "hello" | "input" | "toggle" | "reset" | "discard" | "save"
+//                                             | "pointer" (Push-T: the mouse over the view, x and y in [0, 1])}
+// model.on("msg:custom", (msg, buffers))  <- {type: "config", help, size, pointer} | {type: "frame", status} + [jpeg]
 //                                            | {type: "error", message}
 
 const MOVE_KEYS = new Set(["w", "a", "s", "d", "r", "f", "z", "x", "t", "g", "c", "v", "shift",
@@ -24,7 +25,8 @@ function el(tag, attrs = {}, ...children) {
 
 function render({ model, el: root }) {
   const state = { held: new Set(), pad: null, seq: 0, status: null, frames: 0, latencies: [],
-    pending: null, url: null, zoom: 2, size: 128, device: "keyboard", padToggle: false };
+    pending: null, url: null, zoom: 2, size: 128, device: "keyboard", padToggle: false, pointer: false,
+    pointerDown: false };
   const img = el("img", { class: "dp-teleop-view", alt: "robot camera view" });
   const focusHint = el("div", { class: "dp-teleop-hint" }, "click start (or the view), then hold the keys");
   const stage = el("div", { class: "dp-teleop-stage", tabindex: "0" }, img, focusHint);
@@ -112,10 +114,28 @@ function render({ model, el: root }) {
   }
   const padTimer = setInterval(pollPad, 20);
 
+  // Push-T: the agent follows the pointer while the button is held over the view
+  function sendPointer(e, down) {
+    if (!state.pointer) return;
+    const r = img.getBoundingClientRect();
+    const clamp = (v) => Math.min(1, Math.max(0, v));
+    state.seq += 1;
+    state.pointerDown = down;
+    model.send({ type: "pointer", seq: state.seq, x: clamp((e.clientX - r.left) / r.width),
+      y: clamp((e.clientY - r.top) / r.height), down });
+  }
+  img.addEventListener("pointerdown", (e) => { if (!state.pointer) return; e.preventDefault();
+    img.setPointerCapture(e.pointerId); focusHint.style.display = "none"; sendPointer(e, true); });
+  img.addEventListener("pointermove", (e) => { if (state.pointerDown) sendPointer(e, true); });
+  img.addEventListener("pointerup", (e) => { if (state.pointerDown) sendPointer(e, false); });
+  img.addEventListener("pointercancel", (e) => { if (state.pointerDown) sendPointer(e, false); });
+  img.addEventListener("dragstart", (e) => e.preventDefault());
+
   function showStatus(s) {
     const saved = Object.entries(s.saved).map(([k, n]) => `${n} ${k}`).join(", ");
-    statusLine.textContent = `${s.task} on ${s.robot} · seed ${s.seed} · ${s.steps} steps · ${s.elapsed_s.toFixed(1)} s · ` +
-      `gripper ${s.gripper} · ${s.success ? "SUCCESS" : "not solved yet"} · saved: ${saved} → ${s.out}`;
+    const what = s.coverage !== undefined ? `coverage ${(100 * s.coverage).toFixed(0)}%` : `gripper ${s.gripper}`;
+    statusLine.textContent = `${s.task}${s.robot ? " on " + s.robot : ""} · seed ${s.seed} · ${s.steps} steps · ` +
+      `${s.elapsed_s.toFixed(1)} s · ${what} · ${s.success ? "SUCCESS" : "not solved yet"} · saved: ${saved} → ${s.out}`;
     statusLine.classList.toggle("dp-teleop-success", s.success);
     save.disabled = !(s.success || force.checked) || s.steps === 0;
     message.textContent = s.message;
@@ -125,6 +145,8 @@ function render({ model, el: root }) {
   model.on("msg:custom", (msg, buffers) => {
     if (msg.type === "config") {
       state.size = msg.size;
+      state.pointer = !!msg.pointer;
+      if (state.pointer) focusHint.textContent = "press on the view and drag: the blue disc follows";
       sizeView();
       help.replaceChildren(...msg.help.map(([keys, what]) => el("tr", {}, el("td", {}, keys), el("td", {}, what))));
       return;

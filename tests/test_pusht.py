@@ -1,0 +1,178 @@
+"""Push-T (issue 35): the task behind the course's env interface, its scripted expert, its recorder and the
+sides measurement, each against the physics it claims to reflect."""
+
+import json
+
+import numpy as np
+import pytest
+
+from dp_lab.sim.envs import make_env, reset_seeded
+from dp_lab.sim.tasks import TASKS, get_task
+from dp_lab.sim.tasks.pick import expert_rng
+from dp_lab.sim.tasks.pusht import GOAL_POSE, PushT, keypoints
+from dp_lab.sim.tasks.pusht_expert import corner_error
+from dp_lab.studies.pusht_sides import side_of, summarise_sides
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make_env("PushT", camera_names=("overhead",), camera_size=96)
+    yield e
+    e.close()
+
+
+def test_the_task_table_makes_pusht_through_make_env_with_robosuites_arguments_ignored(env):
+    assert isinstance(env, PushT) and type(env).__name__ == "PushT" == TASKS["PushT"].name
+    assert env.action_dim == 2 and TASKS["PushT"].control_freq == 10 and TASKS["PushT"].max_steps == 300
+    assert isinstance(make_env("PushT", robot="Panda", has_offscreen_renderer=True), PushT)
+    with pytest.raises(ValueError, match="no camera 'agentview'; its one camera is 'overhead'"):
+        make_env("PushT", camera_names=("agentview",))
+    with pytest.raises(ValueError, match="data.action_space=delta"):
+        make_env("PushT", action_space="absolute")
+    with pytest.raises(ValueError, match="takes no 'reward_shaping'"):
+        make_env("PushT", reward_shaping=True)
+
+
+def test_a_seed_is_the_same_start_and_starts_come_from_gym_pushts_ranges(env):
+    a, b = reset_seeded(env, 7), reset_seeded(env, 7)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    starts = np.array([reset_seeded(env, s)["agent_pos"] for s in range(30)])
+    assert len({tuple(s) for s in starts}) == 30 and starts.min() >= 50 and starts.max() < 450
+
+
+def test_observations_by_key_match_the_physics(env):
+    obs = reset_seeded(env, 3)
+    assert set(obs) == {"agent_pos", "block_pose", "block_keypoints", "overhead_image"}
+    assert obs["overhead_image"].shape == (96, 96, 3) and obs["overhead_image"].dtype == np.uint8
+    # the corners by key, in gym-pusht's order, are the T's corners at its pose (as a set: pymunk orders them)
+    ours = {tuple(np.round(p, 3)) for p in keypoints(obs["block_pose"])}
+    assert ours == {tuple(np.round(p, 3)) for p in obs["block_keypoints"].reshape(8, 2)}
+    assert 0 <= obs["block_pose"][2] < 2 * np.pi
+
+
+def test_set_state_puts_the_T_exactly_where_asked_and_coverage_scores_it(env):
+    obs = env.set_state([100, 100, *GOAL_POSE])
+    assert np.allclose(obs["block_pose"][:2], GOAL_POSE[:2], atol=1e-6) and env.coverage() > 0.999
+    assert env._check_success() and get_task("PushT").phase_of(env) == "done"
+    env.set_state([100, 100, GOAL_POSE[0] + 20, GOAL_POSE[1], GOAL_POSE[2]])
+    assert 0.5 < env.coverage() < 0.95 and not env._check_success()
+    assert np.allclose(env.get_state()[2:4], [GOAL_POSE[0] + 20, GOAL_POSE[1]])
+    # the image: the format_obs flip turns it upright, so the green target sits at the centre either way
+    frame = env.render_view(64)
+    assert frame.shape == (64, 64, 3) and frame[32, 32, 1] > frame[32, 32, 0]
+
+
+def test_a_step_moves_the_agent_towards_its_target_and_refuses_a_bad_action(env):
+    env.set_state([100, 100, 300, 300, 0.0])
+    for _ in range(10):
+        obs, _, done, info = env.step([200, 100])
+    assert not done and abs(obs["agent_pos"][0] - 200) < 5 and "coverage" in info
+    with pytest.raises(ValueError, match=r"finite \(2,\) target"):
+        env.step([np.nan, 1.0])
+
+
+def test_the_expert_solves_starts_and_its_first_walk_round_is_recorded():
+    spec = get_task("PushT")
+    env, expert = spec.make_env(), spec.make_expert()
+    results = []
+    for seed in range(4):
+        obs = reset_seeded(env, seed + 10)
+        expert.reset(obs, expert_rng(seed + 10))
+        for _ in range(spec.demo_max_steps):
+            obs, _, _, _ = env.step(expert.act(obs))
+            if env._check_success():
+                break
+        results.append((env._check_success(), expert.first_side))
+    assert sum(ok for ok, _ in results) >= 3
+    assert all(side in ("left", "right", None) for _, side in results)
+    assert corner_error(GOAL_POSE) == 0.0
+
+
+def test_side_of_reads_the_way_round_from_the_path():
+    pose = np.array([256.0, 256.0, 0.0])
+    centre = np.array([256.0, 256.0 + 45.0 * 0.9])   # near the T's centroid
+    r = 150.0
+    # from below, counter-clockwise on the screen (y down): angle measured with -y
+    ccw = [centre + r * np.array([np.cos(a), -np.sin(a)]) for a in np.linspace(-np.pi / 2, np.pi / 2, 40)]
+    cw = [centre + r * np.array([np.cos(a), -np.sin(a)]) for a in np.linspace(-np.pi / 2, -3 * np.pi / 2, 40)]
+    straight = [centre + np.array([0.0, 200.0 - 4 * i]) for i in range(40)]
+    # clockwise on the screen: the agent, facing the T, veers left
+    assert side_of(np.array(cw), pose)["side"] == "left" and side_of(np.array(ccw), pose)["side"] == "right"
+    s = side_of(np.array(straight), pose)
+    assert s["side"] == "neither" and s["contact_step"] is not None and not s["switched"]
+    dither = ccw[:20] + ccw[:20][::-1] + cw[:20]
+    assert side_of(np.array(dither), pose)["switched"]
+
+
+def test_summarise_sides_counts_with_intervals():
+    rows = [{"seed": 1, "side": "left", "switched": False, "success": True},
+            {"seed": 1, "side": "right", "switched": False, "success": False},
+            {"seed": 2, "side": "neither", "switched": True, "success": False}]
+    s = summarise_sides(rows)
+    assert s["left"]["count"] == 1 and s["neither"]["rate"] == pytest.approx(1 / 3)
+    assert s["starts_with_both_sides"] == 1 and s["starts"] == 2 and s["success"]["ci95"][0] > 0
+
+
+def test_collect_records_pusht_itself_and_to_zarr_reads_it(tmp_path):
+    from dp_lab.data.collect import record_demos
+    from dp_lab.data.dataset import hdf5_to_zarr, check_dataset
+
+    out = record_demos("PushT", 2, tmp_path / "demo.hdf5", seed_start=10, progress=False)
+    assert out["successes"] == 2 and len(out["steps"]) == 2 and len(out["sides"]) == 2
+    buf = hdf5_to_zarr(tmp_path / "demo.hdf5", tmp_path / "pusht.zarr")
+    assert {"action", "agent_pos", "block_keypoints", "block_pose"} <= set(buf.keys)
+    assert buf["action"].shape[1] == 2 and len(buf.episode_ends) == 2
+    check_dataset(tmp_path / "pusht.zarr", ["action", "agent_pos", "block_keypoints"], task="PushT")
+    with pytest.raises(ValueError, match="data.task='Lift'"):
+        check_dataset(tmp_path / "pusht.zarr", ["action"], task="Lift")
+    meta = json.loads(buf.attrs["env_args"])
+    assert meta["env_name"] == "PushT"
+    with pytest.raises(ValueError, match="records its expert as it is"):
+        record_demos("PushT", 1, tmp_path / "noisy.hdf5", action_noise=0.1, progress=False)
+
+
+def test_the_page_drives_pusht_by_mouse_and_the_saved_demo_replays_to_its_coverage(browser, tmp_path):
+    import h5py
+
+    from dp_lab.teleop.server import TeleopServer
+
+    out = tmp_path / "pusht_human.hdf5"
+    srv = TeleopServer(port=0, task="PushT", out=out, size=256)
+    try:
+        page = browser.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(srv.url)
+        page.wait_for_function("window.dpTeleop && window.dpTeleop.frames > 0 && window.dpTeleop.pointer", timeout=30000)
+        status = lambda: page.evaluate("window.dpTeleop.status")
+        box = page.locator(".dp-teleop-view").bounding_box()
+        at = lambda p: (box["x"] + p[0] / 512 * box["width"], box["y"] + p[1] / 512 * box["height"])
+        agent, block = np.array(status()["eef"]), srv.session.obs["block_pose"][:2]
+        page.mouse.move(*at(agent))
+        page.mouse.down()
+        for f in np.linspace(0, 1, 40):                       # from the agent through the T's origin: it pushes
+            page.mouse.move(*at(agent + f * 1.3 * (block - agent)))
+            page.wait_for_timeout(60)
+        page.wait_for_function("window.dpTeleop.status.steps >= 20", timeout=30000)
+        page.mouse.up()
+        page.wait_for_function("window.dpTeleop.status.active === false")
+        steps = status()["steps"]
+        assert "coverage" in page.inner_text(".dp-teleop-status")
+        assert page.is_disabled(".dp-teleop-save")               # not a success: not offered
+        page.check(".dp-teleop-force")
+        page.click(".dp-teleop-save")
+        page.wait_for_function("window.dpTeleop.status.saved.human === 1")
+        assert "saved demo 1" in page.inner_text(".dp-teleop-message") and errors == []
+    finally:
+        srv.close()
+    with h5py.File(out) as f:
+        g = f["data/demo_1"]
+        states, actions, cover = g["states"][()], g["actions"][()], float(g.attrs["coverage"])
+        assert g.attrs["source"] == "human" and g.attrs["device"] == "mouse" and len(actions) == steps
+        assert g["obs/agent_pos"].shape == (steps, 2)
+    assert np.abs(states[-1, 2:] - states[0, 2:]).max() > 1.0      # the T was pushed
+    env = PushT()
+    env.set_state(states[0])
+    for a in actions:                                              # the demo replays from its first state
+        env.step(a)
+    assert env.coverage() == pytest.approx(cover, abs=1e-3)
