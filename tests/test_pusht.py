@@ -176,3 +176,70 @@ def test_the_page_drives_pusht_by_mouse_and_the_saved_demo_replays_to_its_covera
     for a in actions:                                              # the demo replays from its first state
         env.step(a)
     assert env.coverage() == pytest.approx(cover, abs=1e-3)
+
+
+def test_notebook_09_says_what_its_json_holds():
+    """Every number notebook 09 gives a learner, against the shipped JSON it comes from; and a difference
+    is called one only where the intervals separate."""
+    from pathlib import Path
+
+    from claims import apart, says, text_of
+
+    root = Path(__file__).resolve().parents[1]
+    nb = root / "notebooks" / "09_pusht.ipynb"
+    rec = json.loads((root / "data" / "pusht" / "record.json").read_text())
+    ck = json.loads((root / "data" / "checkpoints" / "pusht_lowdim.json").read_text())
+    study = json.loads((root / "data" / "studies" / "pusht_sides.json").read_text())
+    curve = json.loads((root / "data" / "studies" / "pusht" / "pusht_lowdim_curve.json").read_text())
+    dp, rg = (next(p for p in study["policies"] if p["name"] == n) for n in ("diffusion", "regression"))
+    ds, ev, e = rec["demo_sides"], ck["eval"], rec["expert"]
+    at = {p["step"]: p for p in curve["points"]}
+    assert e["successes"] / e["attempts"] >= 0.95 and min(ds["left"], ds["right"]) >= 0.3 * rec["episodes"]
+    assert demo_sides_of_shipped() == {k: ds[k] for k in ("left", "right", "neither")}
+    said = [f"**{e['successes']} of its {e['attempts']} attempts**", f"clockwise (\"left\") in {ds['left']}",
+            f"counter-clockwise (\"right\") in {ds['right']}", f"**{ev['successes']}/50**",
+            f"**mean max coverage of {ev['mean_max_coverage']:.3f}**", f"left in {dp['left']['count']} and right in "
+            f"{dp['right']['count']} of its {dp['rollouts']} rollouts, within noise of each other",
+            f"straight at the T** in {rg['neither']['count']} of its {rg['rollouts']}",
+            f"solves **{rg['success']['count']}**, against {dp['success']['count']}",
+            f"Only {dp['starts_with_both_sides']} of the 10 starts saw both sides",
+            f"then {at[4000]['successes']} and {at[6000]['successes']} of 20 at 4,000 and 6,000: the last two within noise",
+            f"At 1,000 steps the shipped run's curve read **{at[1000]['successes']}/20**"]
+    says(nb, said)
+    assert not apart(dp["left"], dp["right"]) and apart(dp["neither"], rg["neither"]) and apart(dp["right"], rg["right"])
+    assert apart(dp["success"], rg["success"]) and not apart(at[4000], at[6000])
+    assert "the intervals separate" in text_of(nb) and dp["switched"]["count"] == 0 == rg["switched"]["count"]
+    assert ck["curve"]["picked_step"] == max(curve["points"], key=lambda p: (p["successes"], p["step"]))["step"]
+    assert ck["train"]["wall_seconds"] <= 30 * 60      # the issue's budget for the state policy
+    long = {p["step"]: p for p in json.loads((root / "data" / "studies" / "pusht" /
+                                              "pusht_lowdim_12k_curve.json").read_text())["points"]}
+    says(nb, [f"read {long[4000]['successes']}, {long[8000]['successes']} and {long[12000]['successes']} of 20 at "
+              f"4,000, 8,000 and 12,000 steps, within noise of each other",
+              f"rose from {long[4000]['mean_max_coverage']:.2f} to {long[8000]['mean_max_coverage']:.2f} and "
+              f"{long[12000]['mean_max_coverage']:.2f}"])
+    assert not apart(long[4000], long[8000]) and not apart(long[8000], long[12000])
+
+
+def demo_sides_of_shipped():
+    from pathlib import Path
+
+    from dp_lab.studies.pusht_sides import demo_sides
+
+    s = demo_sides(Path(__file__).resolve().parents[1] / "data" / "pusht" / "pusht.zarr")
+    return {k: s[k] for k in ("left", "right", "neither")}
+
+
+def test_the_shipped_buffer_regenerates_from_its_seeds(tmp_path):
+    """Seeds mean something: recording seed 0 again gives the shipped buffer's first demo, action for action."""
+    from pathlib import Path
+
+    from dp_lab.data.collect import record_demos
+    from dp_lab.data.replay_buffer import ReplayBuffer
+
+    record_demos("PushT", 1, tmp_path / "demo.hdf5", seed_start=0, progress=False)
+    import h5py
+    with h5py.File(tmp_path / "demo.hdf5") as f:
+        new = f["data/demo_1/actions"][()]
+    buf = ReplayBuffer.open(Path(__file__).resolve().parents[1] / "data" / "pusht" / "pusht.zarr")
+    old = buf["action"][: int(buf.episode_ends[0])]
+    np.testing.assert_allclose(new, old, atol=1e-9)

@@ -178,3 +178,15 @@ register(   # 08_fewer_steps
                      "(trailing), one thread", 0.6, 1.5, "x",
              wrong=(0.1, 0.2)),               # the student is 5-10x cheaper than its teacher at one step too
 )
+
+register(   # 09_pusht
+    Exercise("09.1", "share of the first 20 study starts (seeds from 2,000,000) the scripted Push-T expert solves "
+                     "within 300 actions", 80, 100, "%",
+             wrong=(10, 50)),                 # a script can't solve Push-T / a coin toss (measured 95%: 19 of 20)
+    Exercise("09.2", "share of the shipped Push-T demos that go round the T clockwise ('left'), of those that go "
+                     "round", 40, 56, "%",
+             wrong=(0, 100)),                 # a scripted expert takes one way only (measured 47.9%: 79 of 165)
+    Exercise("09.3", "of 4 rollouts of the regression baseline (2,000 steps) from the first 4 both-sides starts, "
+                     "those that go straight at the T", 3, 4,
+             wrong=(0, 1)),                   # it picks a side as the diffusion policy does (measured 4 of 4, two seeds)
+)

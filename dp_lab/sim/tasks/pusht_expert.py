@@ -23,7 +23,7 @@ import numpy as np
 
 from .pusht import AGENT_RADIUS, GOAL_POSE, SUCCESS_COVERAGE, T_CORNERS, keypoints
 
-__all__ = ["PushTExpert", "corner_error", "swept_angle", "SIDE_MARGIN"]
+__all__ = ["PushTExpert", "corner_error", "SIDE_MARGIN", "OUTLINE"]
 
 SIDE_MARGIN = np.deg2rad(60)   # a way round shorter by more than this is taken; else a coin decides
 PUSH_ACTIONS = 4               # actions of one push before planning again
@@ -37,17 +37,6 @@ OUTLINE = [3, 2, 1, 7, 6, 5, 4, 0]   # T_CORNERS in order round the T's outline
 def corner_error(pose) -> float:
     """Mean distance (px) of a T's eight corners at ``pose`` from the target's: 0 when it is in place."""
     return float(np.linalg.norm(keypoints(pose) - GOAL_CORNERS, axis=1).mean())
-
-
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def swept_angle(path, centre) -> float:
-    """Signed angle (rad) ``path`` (N, 2) turns through about ``centre``: > 0 counter-clockwise on the screen."""
-    rel = np.asarray(path, float) - np.asarray(centre, float)
-    ang = np.arctan2(-rel[:, 1], rel[:, 0])           # screen y points down
-    return float(np.sum(_wrap(np.diff(ang))))
 
 
 def _candidates() -> tuple[np.ndarray, np.ndarray]:
