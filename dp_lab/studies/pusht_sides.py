@@ -138,7 +138,8 @@ def summarise_sides(rows: list[dict]) -> dict:
 
 
 def draw_scene(ax, block_pose, rows: list[dict], title: str = ""):
-    """The target, a T at ``block_pose`` and each row's agent ``path``, coloured by its ``side``."""
+    """The target, a T at ``block_pose`` and each row's agent ``path``, coloured by its ``side`` and drawn
+    solid where its episode was solved (``success``), dashed where not."""
     from matplotlib.patches import Polygon as Patch
 
     from ..sim.tasks.pusht import GOAL_POSE, keypoints
@@ -147,13 +148,15 @@ def draw_scene(ax, block_pose, rows: list[dict], title: str = ""):
     ax.add_patch(Patch(keypoints(GOAL_POSE)[OUTLINE], color="lightgreen", alpha=0.6))
     ax.add_patch(Patch(keypoints(block_pose)[OUTLINE], color="slategray", alpha=0.8))
     colours = {"left": "tab:blue", "right": "tab:orange", "neither": "tab:red"}
-    for r in rows:
+    for r in rows:   # the colour is the side; solid if the episode was solved, dashed if not
         p = np.asarray(r["path"])
-        ax.plot(p[:, 0], p[:, 1], color=colours[r["side"]], lw=1.2, alpha=0.8)
+        ax.plot(p[:, 0], p[:, 1], color=colours[r["side"]], lw=1.2, alpha=0.8, ls="-" if r.get("success", True) else "--")
     if rows:
         ax.plot(*np.asarray(rows[0]["path"])[0], "ko", ms=5)
     for side, c in colours.items():
         ax.plot([], [], color=c, label=side)
+    if any("success" in r for r in rows):
+        ax.plot([], [], color="gray", ls="-", label="solved"), ax.plot([], [], color="gray", ls="--", label="not solved")
     ax.set_xlim(0, 512), ax.set_ylim(512, 0), ax.set_aspect("equal")   # the screen's y points down
     ax.legend(fontsize=7, loc="lower right")
     ax.set_title(title, fontsize=9)
@@ -188,11 +191,14 @@ def sides_study(policies: dict, starts: int = 10, rollouts: int = 10, workers: i
 
 
 def plot_sides(result: dict, seed: int | None = None):
-    """One path panel per policy from one start (default: the first), and the sides' shares with intervals."""
+    """One path panel per policy from one start (default: the one where the first policy's rollouts split
+    most evenly between left and right), and the sides' shares with intervals."""
     import matplotlib.pyplot as plt
 
     pols = result["policies"]
-    seed = result["starts"][0] if seed is None else seed
+    if seed is None:
+        split = lambda s: min(sum(r["side"] == side for r in pols[0]["rows"] if r["seed"] == s) for side in ("left", "right"))
+        seed = max(result["starts"], key=lambda s: (split(s), -result["starts"].index(s)))
     fig, axes = plt.subplots(1, len(pols) + 1, figsize=(4 * (len(pols) + 1), 4))
     for ax, p in zip(axes, pols):
         plot_paths(p["rows"], seed, ax=ax, title=f"{p['name']}: start {seed}")
