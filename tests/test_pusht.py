@@ -9,7 +9,7 @@ import pytest
 from dp_lab.sim.envs import make_env, reset_seeded
 from dp_lab.sim.tasks import TASKS, get_task
 from dp_lab.sim.tasks.pick import expert_rng
-from dp_lab.sim.tasks.pusht import GOAL_POSE, PushT, keypoints
+from dp_lab.sim.tasks.pusht import GOAL_POSE, PushT, coverage_of, keypoints
 from dp_lab.sim.tasks.pusht_expert import corner_error
 from dp_lab.studies.pusht_sides import side_of, summarise_sides
 
@@ -60,6 +60,9 @@ def test_set_state_puts_the_T_exactly_where_asked_and_coverage_scores_it(env):
     # the image: the format_obs flip turns it upright, so the green target sits at the centre either way
     frame = env.render_view(64)
     assert frame.shape == (64, 64, 3) and frame[32, 32, 1] > frame[32, 32, 0]
+    for pose in ([276, 256, GOAL_POSE[2]], [250, 240, 0.6], [100, 400, 2.0]):   # the expert's reading from the pose alone
+        env.set_state([100, 100, *pose])
+        assert coverage_of(pose) == pytest.approx(env.coverage(), abs=1e-9)
 
 
 def test_a_step_moves_the_agent_towards_its_target_and_refuses_a_bad_action(env):

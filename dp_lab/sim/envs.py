@@ -67,7 +67,7 @@ def eval_seed(i: int) -> int:
 # Making envs
 # ---------------------------------------------------------------------------------------------------
 
-def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int = 84, control_freq: int = 20,
+def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int = 84, control_freq: int | None = None,
              horizon: int | None = None, fast_render: bool = True, action_space: str = "delta", **kwargs):
     """Build a robosuite env the way the whole course uses it.
 
@@ -77,7 +77,7 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
         robot: a robosuite robot name.
         camera_names: cameras to render into the observations as ``<name>_image``, (H, W, 3) uint8 with
             H = W = ``camera_size``. Empty (the default) means no renderer at all: fastest.
-        control_freq: policy steps per second (Hz); each ``env.step`` advances 1/control_freq s.
+        control_freq: policy steps per second (Hz), each ``env.step`` 1/control_freq s; default the task's (20; Push-T 10).
         horizon: robosuite's episode horizon; ``None`` keeps robosuite's default. ``ignore_done=True``,
             so it never ends an episode by itself: the caller decides how many steps to run.
         fast_render: apply :func:`~dp_lab.sim.render.apply_render_settings` (no shadows, reflections or multisampling).
@@ -101,11 +101,11 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
     """
     camera_names = (camera_names,) if isinstance(camera_names, str) else tuple(camera_names)
     from .tasks import TASKS
-    own = getattr(TASKS.get(task), "make_env", None)
-    if own is not None:   # a task that is not a robosuite env (Push-T) makes its own
-        return own(robot=robot, camera_names=camera_names, camera_size=camera_size,
-                   control_freq=None if control_freq == 20 else control_freq, action_space=action_space, **kwargs)
-    _check_make_env(camera_size, control_freq, action_space, kwargs)
+    spec = TASKS.get(task)
+    if spec is not None and spec.make_env is not None:   # a task that is not a robosuite env (Push-T) makes its own
+        return spec.make_env(robot=robot, camera_names=camera_names, camera_size=camera_size, control_freq=control_freq,
+                             action_space=action_space, **kwargs)
+    control_freq = _check_make_env(camera_size, control_freq, action_space, kwargs, getattr(spec, "control_freq", 20))
     if action_space == "absolute":
         kwargs["controller_configs"] = absolute_controller_config(robot)
 
@@ -149,7 +149,9 @@ def make_env(task: str, robot: str = "Panda", camera_names=(), camera_size: int 
     return env
 
 
-def _check_make_env(camera_size, control_freq, action_space: str, kwargs: dict) -> None:
+def _check_make_env(camera_size, control_freq, action_space: str, kwargs: dict, default_freq: int = 20) -> int:
+    """The arguments checked, one line each; returns the control rate (``default_freq`` where None)."""
+    control_freq = default_freq if control_freq is None else control_freq
     if not isinstance(camera_size, (int, np.integer)) or camera_size <= 0:
         raise ValueError(f"make_env: camera_size must be a positive int (pixels), got {camera_size!r}.")
     if control_freq <= 0:
@@ -158,6 +160,7 @@ def _check_make_env(camera_size, control_freq, action_space: str, kwargs: dict) 
         raise ValueError(f"make_env: action_space must be 'delta' or 'absolute', got {action_space!r}.")
     if action_space == "absolute" and "controller_configs" in kwargs:
         raise ValueError("make_env: pass action_space='absolute' or controller_configs=, not both.")
+    return control_freq
 
 
 def _unknown_camera(exc: ValueError, camera_names: tuple) -> str | None:

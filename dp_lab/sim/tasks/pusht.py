@@ -29,7 +29,7 @@ import os
 import numpy as np
 
 __all__ = ["PushT", "make_pusht", "pusht_phase", "PUSHT_PHASES", "SUCCESS_COVERAGE", "GOAL_POSE", "T_CORNERS",
-           "keypoints", "CAMERA", "AGENT_RADIUS"]
+           "rotation", "keypoints", "coverage_of", "CAMERA", "AGENT_RADIUS"]
 
 SUCCESS_COVERAGE = 0.95                    # gym-pusht's success_threshold (coverage > it)
 GOAL_POSE = np.array([256.0, 256.0, np.pi / 4])
@@ -40,11 +40,27 @@ PUSHT_PHASES = ("push", "done")
 T_CORNERS = np.array([[-60, 30], [60, 30], [60, 0], [-60, 0], [-15, 30], [-15, 120], [15, 120], [15, 30]], float)
 
 
-def keypoints(pose) -> np.ndarray:
-    """(8, 2) world corners of a T at ``pose`` (x, y, angle), the order gym-pusht's ``get_keypoints`` gives."""
-    x, y, a = (float(v) for v in pose)
+def rotation(a: float) -> np.ndarray:
+    """(2, 2) for row vectors: ``v @ rotation(a)`` turns ``v`` by ``a``, as pymunk's ``Vec2d.rotated``."""
     c, s = np.cos(a), np.sin(a)
-    return T_CORNERS @ np.array([[c, s], [-s, c]]) + (x, y)
+    return np.array([[c, s], [-s, c]])
+
+
+def keypoints(pose) -> np.ndarray:
+    """(8, 2) world corners of a T at ``pose`` (x, y, angle): the bar's four, then the stem's."""
+    x, y, a = (float(v) for v in pose)
+    return T_CORNERS @ rotation(a) + (x, y)
+
+
+def coverage_of(pose) -> float:
+    """Share of the target's area a T at ``pose`` covers: gym-pusht's coverage, from the pose alone."""
+    from shapely.geometry import Polygon
+
+    def tee(p):
+        k = keypoints(p)
+        return Polygon(k[:4]).union(Polygon(k[4:]))
+    goal = tee(GOAL_POSE)
+    return float(goal.intersection(tee(pose)).area / goal.area)
 
 
 def pusht_phase(env) -> str:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .pusht import AGENT_RADIUS, GOAL_POSE, SUCCESS_COVERAGE, T_CORNERS, keypoints
+from .pusht import AGENT_RADIUS, GOAL_POSE, SUCCESS_COVERAGE, T_CORNERS, coverage_of, keypoints, rotation
 
 __all__ = ["PushTExpert", "corner_error", "SIDE_MARGIN", "OUTLINE"]
 
@@ -59,11 +59,6 @@ def _candidates() -> tuple[np.ndarray, np.ndarray]:
     return pts[room], normals[room]              # only where the disc fits beside the T (not in the corners)
 
 
-def _rot(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, s], [-s, c]])   # row vectors: v @ R turns v by a, as pymunk's Vec2d.rotated
-
-
 class PushTExpert:
     """Scripted Push-T from any start; ``act(obs)`` gives the next target position (2,) in px."""
 
@@ -90,7 +85,7 @@ class PushTExpert:
     # -- choosing a push -----------------------------------------------------------------------------
     def _try(self, agent, pose) -> dict:
         """The best push from here: {"pre", "dir", "step"}, by trying each candidate in the private world."""
-        R = _rot(pose[2])
+        R = rotation(pose[2])
         world_pts = self._pts @ R + pose[:2]
         normals = self._normals @ R
         err_now = corner_error(pose)
@@ -193,7 +188,7 @@ class PushTExpert:
     def act(self, obs: dict) -> np.ndarray:
         agent = np.asarray(obs["agent_pos"], float)
         pose = np.asarray(obs["block_pose"], float)
-        if self._covered(pose):
+        if coverage_of(pose) > SUCCESS_COVERAGE:
             self.done = True
             return agent.copy()
         if self.plan is None:
@@ -225,8 +220,3 @@ class PushTExpert:
             if p["pushed"] >= PUSH_ACTIONS:
                 self.plan = None
         return np.clip(target, 15.0, 497.0)
-
-    def _covered(self, pose) -> bool:
-        w = self._world
-        w.set_state([10.0, 10.0, pose[0], pose[1], pose[2]])
-        return w.coverage() > SUCCESS_COVERAGE
