@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # pins of environment.txt, and robosuite's own run-time needs without mink.
 SKIP = {"torch", "numpy", "matplotlib", "jupyter", "pytest", "pytest-xdist", "coverage", "hypothesis", "sortedcontainers",
         "diffusers", "robosuite", "playwright", "nbclient", "nbconvert",
-        "latex2mathml"}   # the tests' tools, and the last four build and test the site: not the course
+        "latex2mathml",   # the tests' tools, and the last four build and test the site: not the course
+        "pyarrow"}        # Colab has its own (pandas needs it); the notebooks never write lerobot's format
 ROBOSUITE_NEEDS = ["numba", "scipy", "termcolor", "Pillow", "opencv-python"]
 WATCH = ["numpy", "torch", "scipy", "matplotlib"]   # already imported in a notebook: must not change
 

@@ -1,8 +1,10 @@
-"""The data path's commands: collect, teleop, merge, convert, states-to-obs, to-zarr (:mod:`dp_lab.data`)."""
+"""The data path's commands: collect, teleop, merge, convert, states-to-obs, to-zarr, and to and from
+lerobot's format (:mod:`dp_lab.data`)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 
 from .args import SEED, add_command, add_overwrite, number, whole
 
@@ -69,6 +71,34 @@ def cmd_to_zarr(a: argparse.Namespace) -> int:
     print(f"{buf.n_episodes} episodes, {buf.n_steps} steps, {raw / 2**20:.1f} MiB raw -> "
           f"{stored / 2**20:.1f} MiB on disk ({raw / max(stored, 1):.1f}x) -> {a.out}")
     return 0
+
+
+def _pairs(items: list[str], what: str) -> dict[str, str]:
+    bad = [x for x in items if x.count("=") != 1 or x.startswith("=") or x.endswith("=")]
+    if bad:
+        raise ValueError(f"--rename wants {what}, got {bad[0]!r}")
+    return dict(x.split("=") for x in items)
+
+
+def cmd_to_lerobot(a: argparse.Namespace) -> int:
+    from ..data.lerobot import write_lerobot
+    out = write_lerobot(a.dataset, a.out, task=a.task, fps=a.fps, rename=_pairs(a.rename, "KEY=LEROBOT_NAME"),
+                        overwrite=a.overwrite)
+    info = json.loads((out / "meta" / "info.json").read_text())
+    print(f"{info['total_episodes']} episodes, {info['total_frames']} frames at {info['fps']} Hz, features "
+          f"{[k for k in info['features'] if k not in _LEROBOT_META]} -> {a.out}")
+    return 0
+
+
+def cmd_from_lerobot(a: argparse.Namespace) -> int:
+    from ..data.lerobot import read_lerobot
+    buf = read_lerobot(a.root, a.out, keys=a.keys, rename=_pairs(a.rename, "LEROBOT_NAME=KEY"), env_name=a.task,
+                       overwrite=a.overwrite)
+    print(f"{buf.n_episodes} episodes, {buf.n_steps} steps, keys {list(buf.keys)} -> {a.out}")
+    return 0
+
+
+_LEROBOT_META = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
 
 def register(sub) -> None:
@@ -149,3 +179,28 @@ def register(sub) -> None:
     c.add_argument("--obs-keys", nargs="*", default=None, help="obs keys to keep (default: all)")
     add_overwrite(c)
     c.set_defaults(func=cmd_to_zarr)
+
+    c = add_command(sub, "to-lerobot", "write demos as a LeRobotDataset (format v3.0) that lerobot reads",
+                    "Write a replay buffer (to-zarr's folder) or a demo hdf5 with observations as a LeRobotDataset "
+                    "v3.0 folder: parquet data with camera frames as PNG, meta/info.json, stats, tasks and "
+                    "episodes. Open it with lerobot's LeRobotDataset(repo_id, root=OUT).")
+    c.add_argument("--dataset", required=True, help="a replay buffer (.zarr) or a demo hdf5 with obs")
+    c.add_argument("--out", required=True, help="the dataset folder to write")
+    c.add_argument("--task", default=None, help="the episodes' task text (default: the recorded env's name)")
+    c.add_argument("--fps", type=whole(1, 1000), default=None, help="control rate (default: the recorded one)")
+    c.add_argument("--rename", nargs="*", default=[], metavar="KEY=NAME",
+                   help="a lerobot name for a key (default: observation.<key>, observation.images.<camera>)")
+    add_overwrite(c)
+    c.set_defaults(func=cmd_to_lerobot)
+
+    c = add_command(sub, "from-lerobot", "read a LeRobotDataset (v2.1 or v3.0) into a replay buffer",
+                    "Read a LeRobotDataset folder (such as a downloaded lerobot/pusht) into a zarr replay buffer that "
+                    "train reads: action and every observation feature not stored as video.")
+    c.add_argument("--root", required=True, help="the LeRobotDataset folder (holding meta/info.json)")
+    c.add_argument("--out", required=True, help="output folder, e.g. pusht.zarr")
+    c.add_argument("--keys", nargs="*", default=None, help="lerobot features to keep (default: all but video)")
+    c.add_argument("--rename", nargs="*", default=[], metavar="NAME=KEY",
+                   help="a dp_lab key for a feature, e.g. observation.state=agent_pos")
+    c.add_argument("--task", default=None, help="the task the demos are of (e.g. PushT), recorded for train's check")
+    add_overwrite(c)
+    c.set_defaults(func=cmd_from_lerobot)
