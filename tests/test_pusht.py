@@ -221,6 +221,20 @@ def test_notebook_09_says_what_its_json_holds():
               f"rose from {long[4000]['mean_max_coverage']:.2f} to {long[8000]['mean_max_coverage']:.2f} and "
               f"{long[12000]['mean_max_coverage']:.2f}"])
     assert not apart(long[4000], long[8000]) and not apart(long[8000], long[12000])
+    # the image policy's miss, as its curve and evaluation hold it
+    img = json.loads((root / "data" / "studies" / "pusht" / "pusht_image_curve.json").read_text())
+    img_ev = json.loads((root / "data" / "studies" / "pusht" / "pusht_image_eval.json").read_text())
+    pts = {p["step"]: p for p in img["points"]}
+    last = max(pts)
+    assert img_ev["config"] == "pusht_image" and img_ev["camera_size"] == 96 and img_ev["episodes"] == 50
+    assert pts[last]["train_seconds"] <= 60 * 60 and all(p["successes"] == 0 for p in pts.values())
+    says(nb, [f"for {last:,} steps, {pts[last]['train_seconds'] / 60:.0f} minutes on 2 cores",
+              f"It solved {pts[last]['successes']} of 20 study episodes at every",
+              f"never above {max(p['mean_max_coverage'] for p in pts.values()):.2f}",
+              f"{img_ev['successes']} of the 50 evaluation episodes with a mean max coverage of {img_ev['mean_max_coverage']:.3f}",
+              f"{last:,} steps of 64 windows is {last * 64 // 1000} thousand",
+              f"2,000 steps of 256 (512 thousand), where its own curve still read {at[2000]['successes']}/20"])
+    assert last * 64 < 2000 * 256 and at[2000]["successes"] == 0
 
 
 def demo_sides_of_shipped():

@@ -97,10 +97,11 @@ PRESETS: dict[str, Config] = {
                            obs=ObsConfig(lowdim_keys=("agent_pos", "block_keypoints")),
                            train=TrainConfig(num_steps=6000), data=DataConfig(task="PushT"), name="pusht_lowdim"),
     # Push-T from the overhead camera (96 px, randomly cropped to 84 as the paper does) and the agent's
-    # position: the lift_image network with T_a = 8 at 10 Hz, batch 64.
+    # position: the lift_image network with T_a = 8 at 10 Hz, batch 64; 6,500 steps fit the hour
+    # on 2 cores (49 min on the AVX2 EPYC, 0.45 s a step).
     "pusht_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                           obs=ObsConfig(lowdim_keys=("agent_pos",), image_keys=("overhead_image",), crop_size=84),
-                          train=TrainConfig(batch_size=64, num_steps=8000, warmup_steps=100),
+                          train=TrainConfig(batch_size=64, num_steps=6500, warmup_steps=100),
                           data=DataConfig(task="PushT"), name="pusht_image"),
     # The paper's network and learning rate (Chi et al. 2023, CNN-based, 65.8M parameters at D_a = 7).
     "paper": Config(unet=UnetConfig(down_dims=(256, 512, 1024)),
