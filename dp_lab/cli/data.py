@@ -179,7 +179,10 @@ def register(sub) -> None:
     c.add_argument("--obs-keys", nargs="*", default=None, help="obs keys to keep (default: all)")
     add_overwrite(c)
     c.set_defaults(func=cmd_to_zarr)
+    _register_lerobot(sub)
 
+
+def _register_lerobot(sub) -> None:
     c = add_command(sub, "to-lerobot", "write demos as a LeRobotDataset (format v3.0) that lerobot reads",
                     "Write a replay buffer (to-zarr's folder) or a demo hdf5 with observations as a LeRobotDataset "
                     "v3.0 folder: parquet data with camera frames as PNG, meta/info.json, stats, tasks and "
