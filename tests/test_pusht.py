@@ -221,6 +221,13 @@ def test_notebook_09_says_what_its_json_holds():
               f"rose from {long[4000]['mean_max_coverage']:.2f} to {long[8000]['mean_max_coverage']:.2f} and "
               f"{long[12000]['mean_max_coverage']:.2f}"])
     assert not apart(long[4000], long[8000]) and not apart(long[8000], long[12000])
+    # the baseline trained four times as long still averages; its 3,000-step row is the sides study's own
+    reg = {r["steps"]: r for r in json.loads((root / "data" / "studies" / "pusht" /
+                                              "pusht_regression_steps.json").read_text())["rows"]}
+    straight_starts = sum(all(r["side"] == "neither" for r in rg["rows"] if r["seed"] == s) for s in study["starts"])
+    assert reg[3000]["neither"] == straight_starts and reg[3000]["success"] == 0 == rg["success"]["count"]
+    says(nb, [f"trained four times as long (12,000 steps, `data/studies/pusht/pusht_regression_steps.json`) it "
+              f"still went straight from {reg[12000]['neither']} of the 10 starts and solved {reg[12000]['success']}"])
     # the image policy's miss, as its curve and evaluation hold it
     img = json.loads((root / "data" / "studies" / "pusht" / "pusht_image_curve.json").read_text())
     img_ev = json.loads((root / "data" / "studies" / "pusht" / "pusht_image_eval.json").read_text())
