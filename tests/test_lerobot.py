@@ -107,6 +107,8 @@ def test_bad_inputs_fail_in_one_line_before_work(cli, tmp_path):
     assert code == 2 and "left alone" in err and (tmp_path / "mine" / "notes.txt").read_text() == "keep"
     code, err = cli("to-lerobot", "--dataset", "src.zarr", "--out", "ds", "--rename", "agent_pos")
     assert code == 2 and "KEY=LEROBOT_NAME" in err
+    code, err = cli("to-lerobot", "--dataset", "src.zarr", "--out", "ds", "--rename", "agent_pos=action")
+    assert code == 2 and "['action'] to two keys" in err and not (tmp_path / "ds").exists()
     code, err = cli("from-lerobot", "--root", "src.zarr", "--out", "b.zarr")
     assert code == 2 and "not a LeRobotDataset" in err
     out = write_lerobot(tmp_path / "src.zarr", tmp_path / "ds")

@@ -81,12 +81,12 @@ def _pairs(items: list[str], what: str) -> dict[str, str]:
 
 
 def cmd_to_lerobot(a: argparse.Namespace) -> int:
-    from ..data.lerobot import write_lerobot
+    from ..data.lerobot import META, write_lerobot
     out = write_lerobot(a.dataset, a.out, task=a.task, fps=a.fps, rename=_pairs(a.rename, "KEY=LEROBOT_NAME"),
                         overwrite=a.overwrite)
     info = json.loads((out / "meta" / "info.json").read_text())
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames at {info['fps']} Hz, features "
-          f"{[k for k in info['features'] if k not in _LEROBOT_META]} -> {a.out}")
+          f"{[k for k in info['features'] if k not in META]} -> {a.out}")
     return 0
 
 
@@ -97,8 +97,6 @@ def cmd_from_lerobot(a: argparse.Namespace) -> int:
     print(f"{buf.n_episodes} episodes, {buf.n_steps} steps, keys {list(buf.keys)} -> {a.out}")
     return 0
 
-
-_LEROBOT_META = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
 
 def register(sub) -> None:

@@ -46,6 +46,8 @@ __all__ = ["write_lerobot", "read_lerobot", "lerobot_name"]
 VERSION = "v3.0"
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 IMAGE_STATS_FRAMES = 1000
+META = {"timestamp": "float32", "frame_index": "int64", "episode_index": "int64", "index": "int64",
+        "task_index": "int64"}   # the columns every LeRobotDataset step has, beside its features
 
 
 def _parquet():
@@ -114,8 +116,7 @@ def _features(first: Mapping[str, np.ndarray], names: Mapping[str, str]) -> dict
         else:
             dims = int(np.prod(step)) if step else 1
             feats[names[key]] = {"dtype": "float32", "shape": [dims], "names": None}
-    for k, dtype in (("timestamp", "float32"), ("frame_index", "int64"), ("episode_index", "int64"),
-                     ("index", "int64"), ("task_index", "int64")):
+    for k, dtype in META.items():
         feats[k] = {"dtype": dtype, "shape": [1], "names": None}
     return feats
 
@@ -187,6 +188,9 @@ def _write_into(tmp: Path, episodes: Iterable[dict], task: str, fps: int, rename
     for e, ep in enumerate(episodes):
         if feats is None:
             names = {k: lerobot_name(k, rename) for k in ep}
+            clash = sorted({v for v in names.values() if list(names.values()).count(v) > 1 or v in META})
+            if clash:
+                raise DatasetError(f"--rename gives {clash} to two keys, or a name lerobot keeps for itself")
             feats = _features(ep, names)
         n = len(ep["action"])
         row = {}   # {lerobot name: this episode's column}: an array, or a list of PNGs for a camera
@@ -301,8 +305,7 @@ def read_lerobot(root: str | os.PathLike, out: str | os.PathLike, keys: Sequence
         raise DatasetError(f"{root} is LeRobotDataset {info.get('codebase_version')}; dp_lab reads v2.0-v3.0")
     feats = info["features"]
     videos = sorted(k for k, f in feats.items() if f["dtype"] == "video")
-    meta = {"timestamp", "frame_index", "episode_index", "index", "task_index"}
-    wanted = list(keys) if keys is not None else [k for k in feats if k not in meta and k not in videos
+    wanted = list(keys) if keys is not None else [k for k in feats if k not in META and k not in videos
                                                   and (k == "action" or k.startswith("observation."))]
     bad = [k for k in wanted if k not in feats]
     if bad or "action" not in wanted:
