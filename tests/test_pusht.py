@@ -267,3 +267,32 @@ def test_the_shipped_buffer_regenerates_from_its_seeds(tmp_path):
     buf = ReplayBuffer.open(Path(__file__).resolve().parents[1] / "data" / "pusht" / "pusht.zarr")
     old = buf["action"][: int(buf.episode_ends[0])]
     np.testing.assert_allclose(new, old, atol=1e-9)
+
+
+class _ToTheTarget:
+    """A stand-in policy that reads the camera and the agent and walks the agent to the target's centre."""
+
+    n_obs_steps, n_action_steps, obs_keys = 2, 4, ("agent_pos", "overhead_image")
+    shapes = {"agent_pos": 2, "overhead_image": [96, 96, 3]}             # as a DiffusionPolicy records them
+    cfg = type("Cfg", (), {"obs": type("Obs", (), {"image_keys": ("overhead_image",)})})
+    seen: list = []
+
+    def reset(self):
+        pass
+
+    def predict_action(self, obs):
+        import torch
+        self.seen.append(tuple(obs["overhead_image"].shape))
+        goal = torch.tensor(GOAL_POSE[:2], dtype=torch.float32).expand(1, self.n_action_steps, 2)
+        return {"action": goal, "action_pred": goal}
+
+
+def test_the_sides_rollouts_give_a_policy_the_cameras_it_reads():
+    """rollout_sides makes each episode's env with the policy's cameras (an image policy sees its frames)."""
+    from dp_lab.studies.pusht_sides import rollout_sides
+
+    policy = _ToTheTarget()
+    rows = rollout_sides(policy, [2_100_000], rollouts=1, max_steps=8)
+    assert policy.seen and set(policy.seen) == {(1, 2, 96, 96, 3)}
+    assert rows[0]["steps"] == 8 and rows[0]["side"] in ("left", "right", "neither")
+    assert len(rows[0]["path"]) >= 2

@@ -90,12 +90,12 @@ def demo_sides(dataset) -> dict:
 
 
 def _play(job):
-    policy, seed, noise_seed, max_steps = job
+    policy, seed, noise_seed, max_steps, cameras, camera_size = job
     from ..runtime import torch_threads
     from ..sim.envs import make_env, reset_seeded
     from ..sim.rollout import run_rollout
 
-    env = make_env("PushT")
+    env = make_env("PushT", camera_names=cameras, camera_size=camera_size)   # the cameras the policy reads
     pose = reset_seeded(env, seed)["block_pose"]
     with torch_threads(1):
         r = run_rollout(env, policy, seed, max_steps, noise_seed=noise_seed, on_step=None)
@@ -112,8 +112,11 @@ def rollout_sides(policy, seeds, rollouts: int, max_steps: int = 300, workers: i
     """Every (start, noise seed) rollout of ``policy``: its side, whether it switched, success, and its
     agent's path up to the first touch of the T (whole px), the part the side is read from."""
     from ..runtime import pool_map
+    from ..sim.interface import camera_names_for, camera_size_of
 
-    jobs = [(policy, s, 1000 * k + s % 1000, max_steps) for s in seeds for k in range(rollouts)]
+    cameras = camera_names_for(policy.obs_keys)
+    size = camera_size_of(policy, default=96) if cameras else 96
+    jobs = [(policy, s, 1000 * k + s % 1000, max_steps, cameras, size) for s in seeds for k in range(rollouts)]
     if workers == 1:
         return [_play(j) for j in jobs]
     return list(pool_map(_play, jobs, workers))
