@@ -46,6 +46,7 @@ __all__ = ["write_lerobot", "read_lerobot", "lerobot_name"]
 VERSION = "v3.0"
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 IMAGE_STATS_FRAMES = 1000
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"   # info.json's data_path, and where files go
 META = {"timestamp": "float32", "frame_index": "int64", "episode_index": "int64", "index": "int64",
         "task_index": "int64"}   # the columns every LeRobotDataset step has, beside its features
 
@@ -180,7 +181,7 @@ def _write_into(tmp: Path, episodes: Iterable[dict], task: str, fps: int, rename
     def flush():
         nonlocal pending, pending_bytes, file_index
         if pending:
-            path = tmp / "data" / f"chunk-{file_index // 1000:03d}" / f"file-{file_index % 1000:03d}.parquet"
+            path = tmp / DATA_PATH.format(chunk_index=file_index // 1000, file_index=file_index % 1000)
             path.parent.mkdir(parents=True, exist_ok=True)
             pq.write_table(_table(pa, pending, feats), path)
             pending, pending_bytes, file_index = [], 0, file_index + 1
@@ -234,7 +235,7 @@ def _write_into(tmp: Path, episodes: Iterable[dict], task: str, fps: int, rename
     info = {"codebase_version": VERSION, "robot_type": None, "total_episodes": len(ep_rows), "total_frames": total,
             "total_tasks": 1, "chunks_size": 1000, "data_files_size_in_mb": int(file_mb), "video_files_size_in_mb": 200,
             "fps": fps, "splits": {"train": f"0:{len(ep_rows)}"},
-            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet", "video_path": None,
+            "data_path": DATA_PATH, "video_path": None,
             "features": feats, "dp_lab": {"keys": names, "env_args": env_args}}
     (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=2))
     (tmp / "meta" / "stats.json").write_text(json.dumps(stats))
