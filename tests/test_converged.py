@@ -19,14 +19,20 @@ TINY = ["unet.down_dims=[16,32]", "unet.diffusion_step_embed_dim=16", "train.bat
 
 def test_a_cell_is_named_by_task_backbone_action_space_and_seed():
     assert converged.parse_cell("Stack_transformer_delta_seed0") == {
-        "task": "Stack", "backbone": "transformer", "action_space": "delta", "objective": "epsilon", "seed": 0}
+        "task": "Stack", "obs": "lowdim", "backbone": "transformer", "action_space": "delta", "objective": "epsilon",
+        "seed": 0}
     assert converged.parse_cell("Lift_unet_absolute_seed12")["seed"] == 12
     assert converged.parse_cell("Lift_unet_delta_flow_seed2") == {
-        "task": "Lift", "backbone": "unet", "action_space": "delta", "objective": "flow", "seed": 2}
+        "task": "Lift", "obs": "lowdim", "backbone": "unet", "action_space": "delta", "objective": "flow", "seed": 2}
+    image = converged.parse_cell("Lift_image_transformer_absolute_seed1")
+    assert (image["obs"], image["backbone"], image["action_space"]) == ("image", "transformer", "absolute")
+    assert converged.data_key(image) == "Lift_image" and converged.data_key(converged.parse_cell("Lift_unet_delta_seed0")) == "Lift"
     for bad in ("Lift_unet_delta", "Can_unet_delta_seed0", "Lift_cnn_delta_seed0", "Lift_unet_delta_seed0.json",
-                "Lift_unet_flow_delta_seed0", "Lift_unet_delta_score_seed0"):
+                "Lift_unet_flow_delta_seed0", "Lift_unet_delta_score_seed0", "Lift_images_unet_delta_seed0"):
         with pytest.raises(ValueError, match="expected <Lift|Stack>"):
             converged.parse_cell(bad)
+    with pytest.raises(ValueError, match="no Stack image recipe"):
+        converged.parse_cell("Stack_image_unet_delta_seed0")
 
 
 def test_the_table_reads_every_held_cell_as_its_curve_and_evaluation_say():
@@ -46,7 +52,7 @@ def test_the_table_reads_every_held_cell_as_its_curve_and_evaluation_say():
         if r["reaches_0.9"] is not None:
             assert r["reaches_0.9"]["successes"] >= 0.9 * r["reaches_0.9"]["episodes"]
     for recipe in table["recipes"]:
-        key = ("task", "backbone", "action_space", "objective")
+        key = ("task", "obs", "backbone", "action_space", "objective")
         cells = [r for r in table["cells"] if [r[k] for k in key] == [recipe[k] for k in key]]
         assert recipe["successes"] == sum(r["successes"] for r in cells)
         assert recipe["episodes"] == 50 * len(cells) and sorted(recipe["seeds"]) == sorted(r["seed"] for r in cells)
@@ -89,13 +95,36 @@ def test_a_cell_trains_curves_and_evaluates_once_then_is_skipped(tmp_path, monke
     assert converged.plot_converged(table, curves).axes
 
 
+def test_an_image_cell_trains_the_image_recipe_on_the_buffer_it_is_given(tmp_path, monkeypatch):
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake(name, cfg, dataset, run, *rest):
+        seen.update(name=name, cfg=cfg, dataset=dataset, run=run)
+        raise Stop
+    monkeypatch.setattr(converged, "train_and_curve", fake)
+    kw = dict(work=tmp_path / "runs", curves=tmp_path / "curves", progress=False, log=lambda *_: None)
+    with pytest.raises(ValueError, match="--data Lift_image=ZARR"):
+        converged.run_cell("Lift_image_unet_absolute_seed1", 6, **kw)
+    with pytest.raises(Stop):
+        converged.run_cell("Lift_image_transformer_absolute_seed1", 6, tmp_path / "img.zarr", **kw)
+    cfg = seen["cfg"]
+    assert seen["dataset"] == tmp_path / "img.zarr" and seen["run"] == tmp_path / "runs" / "Lift_image_transformer_absolute_seed1"
+    assert cfg.name == "lift_image_transformer" and cfg.obs.image_keys and cfg.model.backbone == "transformer"
+    assert (cfg.data.action_space, cfg.train.seed, cfg.train.num_steps) == ("absolute", 1, 6)
+    assert cfg.train.snapshot_every == 125 and cfg.train.snapshot_spacing == "log"
+
+
 def test_the_command_refuses_bad_cells_in_one_line_before_any_work(tmp_path, cli):
     base = ["study", "converged", "--json", str(tmp_path / "c.json"),
             "--plot", str(tmp_path / "c.png")]
     for extra, message in ((["--cells", "Lift_mlp_delta_seed0", "--train-steps", "10"], "expected <Lift|Stack>"),
                            (["--cells", "Lift_unet_delta_seed0"], "needs --train-steps"),
                            (["--cells", "Stack_unet_delta_seed0", "--train-steps", "9", "--data",
-                             f"Stack={tmp_path / 'none.zarr'}"], "no such dataset")):
+                             f"Stack={tmp_path / 'none.zarr'}"], "no such dataset"),
+                           (["--cells", "Lift_image_unet_delta_seed0", "--train-steps", "9"], "--data Lift_image=ZARR")):
         rc, err = cli(*base, *extra)
         assert rc == 2 and err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "c.json").exists() and not (tmp_path / "outputs").exists()
@@ -246,7 +275,7 @@ def test_the_absolute_transformer_stack_cell_reads_as_notebook_06_and_the_result
     says(ROOT / "notebooks" / "06_design_choices.ipynb", ("14 (48–85%) at 2,000 and 16 (58–92%) at 4,000", "pick stacks **42/50** (71–92%)",
                  "(3 failures at the grasp, 3 in transport, 2 at the release)",
                  "of the delta U-Net's seed 0 (49/50, 90–100%), but apart from the delta U-Net's two seeds pooled "
-                 "(98/100, 93–99%)", "it reached 42/50 in 4,000 steps (35 minutes)"))
+                 "(98/100, 93–99%)"))
     says(ROOT / "docs" / "results.md", ("stacks **42/50 = 84% (71-92%)** of the evaluation episodes",
                  "| DP-T absolute: study episodes | 1/20 | 0/20 | 0/20 | 1/20 (1-24%) | 14/20 (48-85%) | 16/20 (58-92%) |"))
 
@@ -308,3 +337,42 @@ def test_the_same_recipe_with_the_flow_objective_is_a_cell_and_a_recipe_of_its_o
     assert flow["model"]["objective"] == "flow" and flow["train"]["seed"] == 3
     table = converged.grid_table(curves)
     assert [(p["objective"], p["seeds"]) for p in table["recipes"]] == [("epsilon", [3]), ("flow", [3])]
+
+
+def test_the_second_stack_transformer_seeds_read_as_notebook_06_and_the_results_page_say():
+    table = converged.grid_table(CURVES)
+    pts = lambda name: {p["step"]: p for p in json.loads((CURVES / f"{name}.json").read_text())["points"]}
+    got = {(s, k): [pts(f"Stack_transformer_{s}_seed{k}")[step]["successes"] for step in (500, 1000, 2000, 4000)]
+           for s in ("delta", "absolute") for k in (0, 1)}
+    assert got == {("delta", 0): [0, 3, 10, 20], ("delta", 1): [1, 3, 13, 19],
+                   ("absolute", 0): [0, 1, 14, 16], ("absolute", 1): [0, 2, 14, 16]}
+    rows = {(r["action_space"], r["seed"]): r for r in table["cells"] if (r["task"], r["backbone"]) == ("Stack", "transformer")}
+    assert {k: (r["successes"], r["picked_step"], r["status"]) for k, r in rows.items()} == {
+        ("delta", 0): (46, 4000, "rising"), ("delta", 1): (48, 4000, "rising"),
+        ("absolute", 0): (42, 4000, "plateaued"), ("absolute", 1): (39, 4000, "plateaued")}
+    assert all(r["reaches_0.9"] is None for (s, _), r in rows.items() if s == "absolute")
+    curve = lambda name: json.loads((CURVES / f"{name}.json").read_text())
+    assert round(curve("Stack_transformer_delta_seed1")["points"][-1]["train_seconds"] / 60, 1) == 40.8
+    assert round(curve("Stack_transformer_absolute_seed1")["points"][-1]["train_seconds"] / 60, 1) == 35.2
+    pooled = {(p["backbone"], p["action_space"]): p for p in table["recipes"] if (p["task"], p["obs"]) == ("Stack", "lowdim")}
+    k = {key: p["successes"] for key, p in pooled.items()}
+    assert k == {("transformer", "delta"): 94, ("transformer", "absolute"): 81, ("unet", "delta"): 98, ("unet", "absolute"): 93}
+    t_abs, t_delta, u_abs, u_delta = (pooled[key] for key in (("transformer", "absolute"), ("transformer", "delta"),
+                                                             ("unet", "absolute"), ("unet", "delta")))
+    assert apart(t_abs, u_delta) and not apart(t_abs, u_abs) and not apart(t_delta, u_delta) and not apart(t_delta, u_abs)
+    assert apart(t_abs, t_delta) and t_delta["ci95"][0] - t_abs["ci95"][1] < 0.001          # "by a hair"
+    assert (f"{t_abs['ci95'][1]:.2%}", f"{t_delta['ci95'][0]:.2%}") == ("87.49%", "87.52%")
+    phases = json.loads((CURVES / "Stack_transformer_absolute_seed1_eval.json").read_text())["failure_phases"]
+    assert phases == {"grasp": 2, "transport": 6, "place": 1, "release": 2}
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", (
+        "1, 3, 13 and 19 of the 20 study episodes at 500, 1,000, 2,000 and 4,000 steps, still rising at its end",
+        "its pick stacks **48/50** (87–99%)", "**94/100** (88–97%) against the delta U-Net's **98/100** (93–99%): within noise",
+        "its pick stacks **39/50** (65–87%), most of its failures in transport (6 of 11)",
+        "the absolute transformer stacks **81/100** (72–87%), apart from the delta U-Net's 98/100 (93–99%) and, by a hair, "
+        "from its own delta twin's 94/100 (88–97%", "it is within noise of the absolute U-Net's 93/100 (86–97%)",
+        "(94/100 against 98/100 over two seeds each)", "it reached 81/100 in 4,000 steps (35 minutes)"))
+    says(ROOT / "docs" / "results.md", (
+        "| DP-T delta, seed 1 | 1/20 | 3/20 | 13/20 | 19/20 | 48/50, step 4,000 |",
+        "| DP-T absolute, seed 1 | 0/20 | 2/20 | 14/20 | 16/20 | 39/50, step 4,000 |",
+        "delta **94/100 (88-97%)**, absolute **81/100 (72-87%)**", "its interval ends at 87.49%, the twin's begins at 87.52%",
+        "most in transport (9 of the 19)"))

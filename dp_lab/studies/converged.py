@@ -3,7 +3,9 @@
 The budgeted grid (:mod:`.design_grid`) asks "which recipe wins after N seconds?". This study asks
 the question a paper's claim is about: which wins once each has learned what it can, and how long
 each takes to get there. A cell is named ``<Task>_<backbone>_<action space>_seed<k>``, e.g.
-``Stack_transformer_delta_seed0``, and runs three steps, each resumable::
+``Stack_transformer_delta_seed0``, or ``<Task>_image_...`` for a cell that sees the two cameras (Lift only: the
+image presets of ``design_grid.PRESETS``; no image buffer ships, so such a cell trains on ``--data Lift_image=ZARR``),
+and runs three steps, each resumable::
 
     python -m dp_lab study converged --cells Lift_unet_delta_seed1 Stack_transformer_delta_seed0 \\
         --train-steps 4000 --json data/studies/converged.json --plot data/studies/converged.png
@@ -28,25 +30,36 @@ import re
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["parse_cell", "run_cell", "train_and_curve", "brief", "grid_table", "pool", "plot_converged", "BUDGET_MINUTES", "DATASETS"]
+__all__ = ["parse_cell", "data_key", "run_cell", "train_and_curve", "brief", "grid_table", "pool", "plot_converged", "BUDGET_MINUTES", "DATASETS"]
 
 BUDGET_MINUTES = (2, 4, 8, 16)
 DATASETS = {"Lift": ("lift_lowdim", "low_dim.zarr"), "Stack": ("stack_lowdim", "low_dim.zarr")}   # under data/
 SNAPSHOTS = ("train.snapshot_every=125", "train.snapshot_spacing=log")
-_CELL = re.compile(r"(Lift|Stack)_(unet|transformer)_(delta|absolute)(_flow)?_seed(\d{1,9})")
+_CELL = re.compile(r"(Lift|Stack)(_image)?_(unet|transformer)_(delta|absolute)(_flow)?_seed(\d{1,9})")
 
 
 def parse_cell(name: str) -> dict:
-    """``"Stack_transformer_delta_seed0"`` -> {"task", "backbone", "action_space", "objective", "seed"}; a clear
-    error else. A ``_flow`` before the seed trains the same recipe with the flow-matching objective
-    (``Lift_unet_delta_flow_seed0``, notebook 08); without it the cell is DDPM's (``epsilon``)."""
+    """``"Stack_transformer_delta_seed0"`` -> {"task", "obs", "backbone", "action_space", "objective", "seed"}; a
+    clear error else. ``_image`` after the task makes an image cell (``Lift_image_unet_delta_seed0``; ``obs``
+    "image", else "lowdim"). A ``_flow`` before the seed trains the same recipe with the flow-matching
+    objective (``Lift_unet_delta_flow_seed0``, notebook 08); without it the cell is DDPM's (``epsilon``)."""
+    from .design_grid import PRESETS
+
     m = _CELL.fullmatch(name)
     if m is None:
-        raise ValueError(f"cell {name!r}: expected <Lift|Stack>_<unet|transformer>_<delta|absolute>[_flow]_seed<k>, "
+        raise ValueError(f"cell {name!r}: expected <Lift|Stack>[_image]_<unet|transformer>_<delta|absolute>[_flow]_seed<k>, "
                          "e.g. Lift_unet_delta_seed1")
-    task, backbone, space, flow, seed = m.groups()
-    return {"task": task, "backbone": backbone, "action_space": space, "objective": "flow" if flow else "epsilon",
-            "seed": int(seed)}
+    task, image, backbone, space, flow, seed = m.groups()
+    obs = "image" if image else "lowdim"
+    if (task, obs, backbone) not in PRESETS:
+        raise ValueError(f"cell {name!r}: the grid has no {task} {obs} recipe (design_grid.PRESETS); image cells are Lift's")
+    return {"task": task, "obs": obs, "backbone": backbone, "action_space": space,
+            "objective": "flow" if flow else "epsilon", "seed": int(seed)}
+
+
+def data_key(cell: dict) -> str:
+    """The ``--data`` name of a cell's buffer: its task (``Lift``), or ``Lift_image`` for an image cell."""
+    return cell["task"] if cell["obs"] == "lowdim" else f"{cell['task']}_{cell['obs']}"
 
 
 def _paths(curves: Path, name: str) -> dict:
@@ -70,10 +83,12 @@ def run_cell(name: str, train_steps: int, dataset: str | Path | None = None, wor
     if out["eval"].exists():
         log(f"{name}: held in {out['eval']}, skipped")
         return {"cell": name, "skipped": True, "picked_step": None}
+    if dataset is None and cell["obs"] != "lowdim":
+        raise ValueError(f"cell {name!r} needs a buffer with both cameras (none ships): --data {data_key(cell)}=ZARR")
     dataset = Path(dataset or shipped(*DATASETS[cell["task"]]))
     run = Path(work) / name
     cfg = grid_config(cell["task"], cell["backbone"], cell["action_space"], cell["seed"], train_steps,
-                      (*SNAPSHOTS, f"model.objective={cell['objective']}", *overrides))
+                      (*SNAPSHOTS, f"model.objective={cell['objective']}", *overrides), obs=cell["obs"])
     curve = train_and_curve(name, cfg, dataset, run, out["curve"], out["plot"], episodes, workers, max_steps,
                             progress, log)
     picked = curve["best"]["step"]
@@ -130,18 +145,19 @@ def grid_table(curves: str | Path = "data/studies/curves", budgets: Sequence[flo
 
 
 def pool(rows: Sequence[dict]) -> list[dict]:
-    """Each recipe (task, backbone, action space, objective) with its seeds' evaluation episodes added up,
-    and the Wilson interval of the sum; ``seeds_agree`` says whether every seed's interval holds the pooled rate."""
+    """Each recipe (task, obs, backbone, action space, objective) with its seeds' evaluation episodes added
+    up, and the Wilson interval of the sum; ``seeds_agree`` says whether every seed's interval holds the pooled rate."""
     from ..sim.evaluate import wilson_interval
 
     groups: dict[tuple, list] = {}
     for r in rows:
-        groups.setdefault((r["task"], r["backbone"], r["action_space"], r.get("objective", "epsilon")), []).append(r)
+        key = (r["task"], r.get("obs", "lowdim"), r["backbone"], r["action_space"], r.get("objective", "epsilon"))
+        groups.setdefault(key, []).append(r)
     out = []
-    for (task, backbone, space, objective), rs in sorted(groups.items()):
+    for (task, obs, backbone, space, objective), rs in sorted(groups.items()):
         k, n = sum(r["successes"] for r in rs), sum(r["episodes"] for r in rs)
         rate = k / n
-        out.append({"task": task, "backbone": backbone, "action_space": space, "objective": objective,
+        out.append({"task": task, "obs": obs, "backbone": backbone, "action_space": space, "objective": objective,
                     "seeds": [r["seed"] for r in rs],
                     "successes": k, "episodes": n, "success_rate": rate, "ci95": list(wilson_interval(k, n)),
                     "seeds_agree": all(r["ci95"][0] <= rate <= r["ci95"][1] for r in rs)})
@@ -149,18 +165,19 @@ def pool(rows: Sequence[dict]) -> list[dict]:
 
 
 def plot_converged(table: dict, curves: str | Path = "data/studies/curves"):
-    """One row of axes a task: success against training steps and against minutes, a line per cell."""
+    """One row of axes a task (and observation): success against training steps and against minutes, a
+    line per cell."""
     import matplotlib.pyplot as plt
 
     from .curves import plot_learning_curves, read_curve
 
-    tasks = sorted({r["task"] for r in table["cells"]})
-    if not tasks:
+    rows = sorted({(r["task"], r.get("obs", "lowdim")) for r in table["cells"]}, key=lambda t: (t[0], t[1] != "lowdim"))
+    if not rows:
         raise ValueError(f"{curves}: no cell of the converged grid is held there yet")
-    fig, axes = plt.subplots(len(tasks), 2, figsize=(10, 3.6 * len(tasks)), sharey=True, squeeze=False)
-    for row, task in zip(axes, tasks):
+    fig, axes = plt.subplots(len(rows), 2, figsize=(10, 3.6 * len(rows)), sharey=True, squeeze=False)
+    for row, (task, obs) in zip(axes, rows):
         plot_learning_curves({r["cell"]: read_curve(Path(curves) / f"{r['cell']}.json")
-                              for r in table["cells"] if r["task"] == task}, axes=row)
-        row[0].set_title(task, fontsize=9, loc="left")
+                              for r in table["cells"] if (r["task"], r.get("obs", "lowdim")) == (task, obs)}, axes=row)
+        row[0].set_title(task if obs == "lowdim" else f"{task}, {obs}", fontsize=9, loc="left")
     fig.tight_layout()
     return fig

@@ -183,7 +183,8 @@ def plot_spaces(study: dict, recipes: list[dict] = ()):
         for j, (label, rows) in enumerate((
                 ("MSE regression", [r for r in study["cells"] if r["task"] == task]),
                 ("diffusion (U-Net)", [r for r in recipes if r["task"] == task and r["backbone"] == "unet"
-                                       and r.get("objective", "epsilon") == "epsilon"]))):
+                                       and r.get("objective", "epsilon") == "epsilon"
+                                       and r.get("obs", "lowdim") == "lowdim"]))):
             for i, space in enumerate(spaces):
                 got = [r for r in rows if r["action_space"] == space]
                 if not got:
