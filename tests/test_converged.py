@@ -217,7 +217,7 @@ def test_the_second_lift_seeds_read_as_notebook_06_and_the_results_page_say():
     ci = lambda k, n=20: wilson_interval(k, n)
     assert apart(ci(19), ci(11)) and not apart(ci(6), ci(0)) and apart(ci(17, 40), ci(0, 40))
     for p in table["recipes"]:
-        if (p["task"], p["backbone"]) == ("Lift", "unet"):
+        if (p["task"], p["obs"], p["backbone"]) == ("Lift", "lowdim", "unet"):
             assert (p["successes"], p["episodes"], sorted(p["seeds"]), f"{p['ci95'][0]:.0%}") == (100, 100, [0, 1], "96%")
     says(ROOT / "notebooks" / "06_design_choices.ipynb", ("each recipe has 100/100 over its two seeds (96–100%)", "seed 1's 11 (34–74%), apart",
                  "17/40 (29–58%) against 0/40 (0–9%) is apart", "seed 1's absolute run got there at 2,000"))
@@ -294,7 +294,7 @@ def test_the_second_lift_transformer_seeds_read_as_notebook_06_says():
     assert {s: (r["successes"], r["picked_step"], r["status"]) for s, r in seed1.items()} == {
         "delta": (50, 2000, "rising"), "absolute": (50, 2000, "rising")}
     for p in table["recipes"]:
-        if p["task"] == "Lift":
+        if (p["task"], p["obs"]) == ("Lift", "lowdim"):
             assert (p["successes"], p["episodes"]) == (100, 100)                      # all four level, two seeds each
     apart = lambda a, b: a[1] < b[0] or b[1] < a[0]
     for s in ("delta", "absolute"):                                                   # no step separates the seeds
@@ -376,3 +376,43 @@ def test_the_second_stack_transformer_seeds_read_as_notebook_06_and_the_results_
         "| DP-T absolute, seed 1 | 0/20 | 2/20 | 14/20 | 16/20 | 39/50, step 4,000 |",
         "delta **94/100 (88-97%)**, absolute **81/100 (72-87%)**", "its interval ends at 87.49%, the twin's begins at 87.52%",
         "most in transport (9 of the 19)"))
+
+
+def test_the_lift_image_cells_read_as_notebook_06_and_the_results_page_say():
+    table = converged.grid_table(CURVES)
+    rows = {(r["backbone"], r["action_space"]): r for r in table["cells"] if r["obs"] == "image"}
+    assert set(rows) == {("unet", "absolute"), ("transformer", "delta"), ("transformer", "absolute")}
+    assert all(r["task"] == "Lift" and r["seed"] == 0 and r["picked_step"] == 2000 for r in rows.values())
+    pts = lambda name: [p["successes"] for p in json.loads((CURVES / f"{name}.json").read_text())["points"]]
+    assert pts("Lift_image_unet_absolute_seed0") == [1, 0, 1, 2, 20]
+    assert pts("Lift_image_transformer_delta_seed0") == [2, 3, 4, 9, 11]
+    assert pts("Lift_image_transformer_absolute_seed0") == [1, 0, 6, 17, 20]
+    assert {k: (r["successes"], r["status"]) for k, r in rows.items()} == {
+        ("unet", "absolute"): (40, "rising"), ("transformer", "delta"): (26, "plateaued"),
+        ("transformer", "absolute"): (49, "rising")}
+    ev = json.loads((CURVES / "Lift_image_transformer_absolute_seed0_eval.json").read_text())
+    assert ev["camera_names"] == ["agentview", "robot0_eye_in_hand"] and ev["episodes"] == 50
+    shipped = json.loads((ROOT / "data" / "checkpoints" / "lift_image.json").read_text())
+    assert shipped["eval"]["successes"] == 49 and shipped["config"] == "lift_image"     # the delta U-Net at 2,000 steps
+    u_delta = {"ci95": shipped["eval"]["ci95"]}
+    t_abs, t_delta, u_abs = rows["transformer", "absolute"], rows["transformer", "delta"], rows["unet", "absolute"]
+    assert not apart(t_abs, u_delta) and apart(t_delta, u_delta) and apart(t_delta, t_abs)
+    assert apart(u_abs, u_delta) and apart(u_abs, t_abs)                                 # "narrowly"
+    assert (f"{u_abs['ci95'][1]:.1%}", f"{t_abs['ci95'][0]:.1%}") == ("88.8%", "89.5%")
+    from dp_lab.sim.evaluate import wilson_interval
+    ci = lambda k: {"ci95": wilson_interval(k, 20)}
+    assert apart(ci(20), ci(11)) and not apart(ci(17), ci(9))
+    minutes = {k: round(json.loads((CURVES / f"{r['cell']}.json").read_text())["points"][-1]["train_seconds"] / 60, 1)
+               for k, r in rows.items()}
+    assert minutes == {("unet", "absolute"): 18.5, ("transformer", "delta"): 16.1, ("transformer", "absolute"): 16.8}
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", (
+        "The transformer with absolute actions lifts **49/50** (90–100%)", "lifts **26/50** (39–65%), apart from both",
+        "2, 3, 4, 9 and 11 of 20 from 125 to 2,000 steps", "16.1 minutes for 2,000 steps against 18.5",
+        "17/20 after 1,000 steps and 20/20 after 2,000 (apart from the delta one's 11/20 there)",
+        "it lifts **40/50** (67–89%), apart from the two 49/50 cells, narrowly (89% against 90%)",
+        "the transformer with absolute actions, lifts 49/50, level with the delta U-Net"))
+    says(ROOT / "docs" / "results.md", (
+        "| DP-T absolute | 1/20 | 0/20 | 6/20 | 17/20 (64-95%) | 20/20 (84-100%) | 16.8 | 49/50 = 98% (90-100%), step 2,000 |",
+        "| DP-T delta | 2/20 | 3/20 | 4/20 | 9/20 (26-66%) | 11/20 (34-74%) | 16.1 | 26/50 = 52% (39-65%), step 2,000 |",
+        "| U-Net absolute | 1/20 | 0/20 | 1/20 | 2/20 (3-30%) | 20/20 (84-100%) | 18.5 | 40/50 = 80% (67-89%), step 2,000 |",
+        "its interval ends at 88.8%", "theirs begin at 89.5%", "(20/20 against 11/20, apart; at 1,000, 17/20 against 9/20, within noise)"))
