@@ -407,7 +407,7 @@ def test_the_lift_image_cells_read_as_notebook_06_and_the_results_page_say():
     assert minutes == {("unet", "absolute"): 18.5, ("transformer", "delta"): 16.1, ("transformer", "absolute"): 16.8}
     says(ROOT / "notebooks" / "06_design_choices.ipynb", (
         "The transformer with absolute actions lifts **49/50** (90–100%)", "lifts **26/50** (39–65%), apart from both",
-        "2, 3, 4, 9 and 11 of 20 from 125 to 2,000 steps", "16.1 minutes for 2,000 steps against 18.5",
+        "2, 3, 4, 9 and 11 of 20 from 125 to 2,000 steps", "16.1 minutes for 2,000 steps against the absolute U-Net's 18.5",
         "17/20 after 1,000 steps and 20/20 after 2,000 (apart from the delta one's 11/20 there)",
         "it lifts **40/50** (67–89%), apart from the two 49/50 cells, narrowly (89% against 90%)",
         "the transformer with absolute actions, lifts 49/50, level with the delta U-Net"))
