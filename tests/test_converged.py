@@ -370,7 +370,8 @@ def test_the_second_stack_transformer_seeds_read_as_notebook_06_and_the_results_
         "its pick stacks **39/50** (65–87%), most of its failures in transport (6 of 11)",
         "the absolute transformer stacks **81/100** (72–87%), apart from the delta U-Net's 98/100 (93–99%) and, by a hair, "
         "from its own delta twin's 94/100 (88–97%", "it is within noise of the absolute U-Net's 93/100 (86–97%)",
-        "(94/100 against 98/100 over two seeds each)", "it reached 81/100 in 4,000 steps (35 minutes)"))
+        "(94/100 against 98/100 over two seeds each)", "it reached 81/100 in 4,000 steps (35 minutes)",
+        "the one combination apart from both delta cells in 4,000 steps (from its delta twin by a hair)"))
     says(ROOT / "docs" / "results.md", (
         "| DP-T delta, seed 1 | 1/20 | 3/20 | 13/20 | 19/20 | 48/50, step 4,000 |",
         "| DP-T absolute, seed 1 | 0/20 | 2/20 | 14/20 | 16/20 | 39/50, step 4,000 |",

@@ -146,21 +146,17 @@ def _study_design(a: argparse.Namespace) -> int:
 
 
 def _study_converged(a: argparse.Namespace) -> int:
-    from ..studies.converged import DATASETS, data_key, grid_table, parse_cell, plot_converged, run_cell
-    from ..runtime import shipped
+    from ..studies.converged import dataset_of, grid_table, parse_cell, plot_converged, run_cell
     cells = [parse_cell(name) for name in a.cells]   # a bad name fails here, before any work
     if cells and a.train_steps is None:
         raise ValueError("study converged --cells needs --train-steps: how long each cell trains")
     if cells and a.study_episodes < 1:
         raise ValueError("study converged --cells needs --study-episodes of at least 1: its curve's episodes")
     given, json_out, plot_out = _given_data_and_outputs(a, overwrite=True)   # the summary, redrawn from the cells
-    for name, c in zip(a.cells, cells):
-        if c["obs"] != "lowdim" and data_key(c) not in given:
-            raise ValueError(f"study converged: {name} sees the cameras and no image buffer ships: --data {data_key(c)}=ZARR")
-    datasets = {data_key(c): given.get(data_key(c)) or str(shipped(*DATASETS[c["task"]])) for c in cells}
+    datasets = [dataset_of(name, given) for name in a.cells]   # an image cell without its buffer fails here
     curves = a.curves or "data/studies/curves"
-    for name, c in zip(a.cells, cells):
-        run_cell(name, a.train_steps, datasets[data_key(c)], work=a.work or "outputs/curves", curves=curves,
+    for name, dataset in zip(a.cells, datasets):
+        run_cell(name, a.train_steps, dataset, work=a.work or "outputs/curves", curves=curves,
                  episodes=a.study_episodes, eval_episodes=a.episodes, workers=a.workers)
     table = grid_table(curves)
     return _write_study(a, json_out, plot_out, "converged", table, lambda t: plot_converged(t, curves),

@@ -30,7 +30,7 @@ import re
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["parse_cell", "data_key", "run_cell", "train_and_curve", "brief", "grid_table", "pool", "plot_converged", "BUDGET_MINUTES", "DATASETS"]
+__all__ = ["parse_cell", "data_key", "dataset_of", "run_cell", "train_and_curve", "brief", "grid_table", "pool", "plot_converged", "BUDGET_MINUTES", "DATASETS"]
 
 BUDGET_MINUTES = (2, 4, 8, 16)
 DATASETS = {"Lift": ("lift_lowdim", "low_dim.zarr"), "Stack": ("stack_lowdim", "low_dim.zarr")}   # under data/
@@ -62,6 +62,20 @@ def data_key(cell: dict) -> str:
     return cell["task"] if cell["obs"] == "lowdim" else f"{cell['task']}_{cell['obs']}"
 
 
+def dataset_of(name: str, given: dict | None = None) -> Path:
+    """Cell ``name``'s buffer: ``given[data_key]`` (the ``--data`` pairs) if there, else its task's shipped
+    low-dim buffer; an image cell must be given one (none ships), a clear error else."""
+    from ..runtime import shipped
+
+    cell = parse_cell(name)
+    key = data_key(cell)
+    if given and key in given:
+        return Path(given[key])
+    if cell["obs"] != "lowdim":
+        raise ValueError(f"cell {name!r} needs a buffer with both cameras (none ships): --data {key}=ZARR")
+    return Path(shipped(*DATASETS[cell["task"]]))
+
+
 def _paths(curves: Path, name: str) -> dict:
     return {"curve": curves / f"{name}.json", "plot": curves / f"{name}.png", "eval": curves / f"{name}_eval.json"}
 
@@ -73,7 +87,6 @@ def run_cell(name: str, train_steps: int, dataset: str | Path | None = None, wor
     """Train, curve and evaluate cell ``name`` (see the module docstring); skipped when ``curves`` holds
     its evaluation. ``overrides`` (``part.field=value``) go after the cell's recipe, ``max_steps`` caps
     the episodes (both for tests). Returns {"cell", "skipped", "picked_step"}."""
-    from ..runtime import shipped
     from ..sim.evaluate import evaluate_checkpoint
     from ..training.snapshots import list_snapshots
     from .design_grid import grid_config
@@ -83,9 +96,7 @@ def run_cell(name: str, train_steps: int, dataset: str | Path | None = None, wor
     if out["eval"].exists():
         log(f"{name}: held in {out['eval']}, skipped")
         return {"cell": name, "skipped": True, "picked_step": None}
-    if dataset is None and cell["obs"] != "lowdim":
-        raise ValueError(f"cell {name!r} needs a buffer with both cameras (none ships): --data {data_key(cell)}=ZARR")
-    dataset = Path(dataset or shipped(*DATASETS[cell["task"]]))
+    dataset = Path(dataset) if dataset is not None else dataset_of(name)
     run = Path(work) / name
     cfg = grid_config(cell["task"], cell["backbone"], cell["action_space"], cell["seed"], train_steps,
                       (*SNAPSHOTS, f"model.objective={cell['objective']}", *overrides), obs=cell["obs"])
