@@ -26,6 +26,8 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "full: in the full tier only (pytest --full); see tests/tiers.py")
+    config.addinivalue_line("markers", "colab_like: needs a Colab-like runtime, a CI stage of its own with its own "
+                                       "stage time, outside the quick tier's budget; see tests/tiers.py")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -38,10 +40,11 @@ def pytest_collection_modifyitems(config, items):
 
 
 _QUICK_SECONDS: dict[str, float] = {}   # quick-tier test id -> its set-up, call and tear-down seconds
+# (not the full tier's, nor the Colab-like run's: .ci/run runs that one alone, in a numpy 2 runtime)
 
 
 def pytest_runtest_logreport(report):
-    if "full" not in report.keywords:
+    if "full" not in report.keywords and "colab_like" not in report.keywords:
         _QUICK_SECONDS[report.nodeid] = _QUICK_SECONDS.get(report.nodeid, 0.0) + report.duration
 
 

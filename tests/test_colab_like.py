@@ -23,8 +23,8 @@ import numpy, scipy, matplotlib, torch, PIL
 assert int(numpy.__version__.split(".")[0]) >= 2, numpy.__version__
 """
 
-pytestmark = pytest.mark.skipif(os.environ.get("DP_LAB_COLAB_LIKE") != "1",
-                                reason="needs a Colab-like runtime (numpy 2): .ci/run sets DP_LAB_COLAB_LIKE=1 in one")
+pytestmark = [pytest.mark.colab_like, pytest.mark.skipif(os.environ.get("DP_LAB_COLAB_LIKE") != "1",
+                                reason="needs a Colab-like runtime (numpy 2): .ci/run sets DP_LAB_COLAB_LIKE=1 in one")]
 
 
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

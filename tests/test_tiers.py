@@ -35,3 +35,28 @@ def test_a_quick_run_deselects_the_full_tier_and_fails_when_over_budget(tmp_path
     assert r.returncode == 1 and "quick tier over its time budget" in r.stdout and "test_x.py::test_quick" in r.stdout
     r = run("--full")
     assert "2 passed" in r.stdout and r.returncode == 1, r.stdout   # the quick test's time still counts
+
+
+def test_the_colab_like_run_is_its_own_ci_stage_outside_the_quick_tiers_budget(tmp_path):
+    """The notebooks run the Colab way take 12 minutes in CI's numpy 2 runtime: a stage of their own, so a
+    run of them alone must not fail the quick tier's budget; a quick test beside them still counts."""
+    (tmp_path / "conftest.py").write_text((ROOT / "tests" / "conftest.py").read_text())
+    (tmp_path / "tiers.py").write_text((ROOT / "tests" / "tiers.py").read_text().replace(
+        "BUDGET_S = 600.0", "BUDGET_S = 0.0"))
+    (tmp_path / "test_c.py").write_text("import pytest\n\npytestmark = pytest.mark.colab_like\n\n"
+                                        "def test_notebook():\n    pass\n")
+    def run(*paths):
+        return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "-rN",
+                               *[str(tmp_path / p) for p in paths]], capture_output=True, text=True,
+                              cwd=tmp_path, timeout=300)
+    r = run("test_c.py")
+    assert r.returncode == 0 and "1 passed" in r.stdout and "over its time budget" not in r.stdout, r.stdout
+    (tmp_path / "test_q.py").write_text("def test_quick():\n    pass\n")
+    r = run("test_c.py", "test_q.py")
+    assert r.returncode == 1 and "test_q.py::test_quick" in r.stdout and "test_c.py" not in r.stdout.split(
+        "over its time budget")[-1], r.stdout
+    # and every test of the file CI's Colab-like stage runs carries the mark
+    r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "--collect-only",
+                        "-m", "not colab_like", str(ROOT / "tests" / "test_colab_like.py")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert "no tests collected" in r.stdout and "deselected" in r.stdout, r.stdout

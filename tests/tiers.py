@@ -12,7 +12,9 @@ on the smallest input). Nothing is dropped: ``.ci/run`` runs both tiers.
 
 The budget: when the quick tier's durations (set-up, call and tear-down, summed from the run's own
 reports) exceed :data:`BUDGET_S` by more than :data:`SLACK`, the run fails and names the slowest tests,
-so the tier cannot grow past what a contributor will run before each commit.
+so the tier cannot grow past what a contributor will run before each commit. The notebooks run the
+Colab way (``tests/test_colab_like.py``, marked ``colab_like``) are not the quick tier: they run only in
+a Colab-like runtime, as a CI stage of their own whose time ``.ci/run`` prints, so they don't count.
 """
 
 from __future__ import annotations
