@@ -225,31 +225,47 @@ def test_the_second_lift_seeds_read_as_notebook_06_and_the_results_page_say():
     assert "| U-Net absolute, seed 1 | 0/20 | 11/20 | 20/20 | 20/20 | 50/50, step 4,000 |" in page
 
 
-def test_the_second_stack_seeds_read_as_notebook_06_and_the_results_page_say():
+def test_the_three_stack_unet_seeds_read_as_notebook_06_and_the_results_page_say():
     from dp_lab.sim.evaluate import wilson_interval
     table = converged.grid_table(CURVES)
     pts = lambda name: {p["step"]: p for p in json.loads((CURVES / f"{name}.json").read_text())["points"]}
     got = {(s, k): [pts(f"Stack_unet_{s}_seed{k}")[step]["successes"] for step in (500, 1000, 2000, 4000)]
-           for s in ("delta", "absolute") for k in (0, 1)}
-    assert got == {("delta", 0): [0, 13, 18, 19], ("delta", 1): [2, 8, 16, 19],
-                   ("absolute", 0): [0, 1, 20, 19], ("absolute", 1): [0, 2, 19, 19]}
+           for s in ("delta", "absolute") for k in (0, 1, 2)}
+    assert got == {("delta", 0): [0, 13, 18, 19], ("delta", 1): [2, 8, 16, 19], ("delta", 2): [0, 8, 19, 20],
+                   ("absolute", 0): [0, 1, 20, 19], ("absolute", 1): [0, 2, 19, 19], ("absolute", 2): [0, 1, 19, 17]}
     evals = {(r["action_space"], r["seed"]): (r["successes"], r["picked_step"]) for r in table["cells"]
              if (r["task"], r["backbone"]) == ("Stack", "unet")}
-    assert evals == {("delta", 0): (49, 4000), ("delta", 1): (49, 4000), ("absolute", 0): (46, 2000),
-                     ("absolute", 1): (47, 4000)}
+    assert evals == {("delta", 0): (49, 4000), ("delta", 1): (49, 4000), ("delta", 2): (48, 4000),
+                     ("absolute", 0): (46, 2000), ("absolute", 1): (47, 4000), ("absolute", 2): (48, 2000)}
     pooled = {p["action_space"]: p for p in table["recipes"] if (p["task"], p["backbone"]) == ("Stack", "unet")}
-    assert (pooled["delta"]["successes"], pooled["absolute"]["successes"]) == (98, 93)
+    assert (pooled["delta"]["successes"], pooled["absolute"]["successes"]) == (146, 141)
+    assert pooled["delta"]["episodes"] == pooled["absolute"]["episodes"] == 150
     apart = lambda a, b: a[1] < b[0] or b[1] < a[0]
     ci = lambda k, n=20: wilson_interval(k, n)
     assert not apart(pooled["delta"]["ci95"], pooled["absolute"]["ci95"])             # "within noise"
-    assert not apart(ci(8), ci(2)) and apart(ci(21, 40), ci(3, 40))                   # alone / pooled at 1,000
-    assert not apart(ci(34, 40), ci(39, 40))                                          # "from 2,000 steps"
+    assert not apart(ci(8), ci(2)) and apart(ci(29, 60), ci(4, 60))                   # alone / pooled at 1,000
+    assert not apart(ci(53, 60), ci(58, 60))                                          # "from 2,000 steps"
+    minutes = lambda name: round(pts(name)[4000]["train_seconds"] / 60, 1)
+    assert (minutes("Stack_unet_delta_seed2"), minutes("Stack_unet_absolute_seed2")) == (5.2, 5.1)
+    machine = {r["seed"]: r["machine"].split(",")[0] for r in table["cells"] if (r["task"], r["backbone"]) == ("Stack", "unet")}
+    assert machine == {0: "AMD AVX2", 1: "AMD AVX2", 2: "AMD AVX512"}                  # "read their minutes on their own"
     pct = lambda k, n: "({:.0%}–{:.0%})".format(*wilson_interval(k, n)).replace("%–", "–")
-    says(ROOT / "notebooks" / "06_design_choices.ipynb", (f"so **98/100** {pct(98, 100)} against **93/100** {pct(93, 100)} over two seeds each: within noise",
-                 f"seed 1's 8/20 {pct(8, 20)} alone is within noise of its 2/20 {pct(2, 20)}",
-                 f"21/40 {pct(21, 40)} against 3/40 {pct(3, 40)}, are apart", "within noise (34/40 against 39/40)"))
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", (
+        "the delta cells stack 49, 49 and 48 of the 50 evaluation episodes, the absolute ones 46, 47 and 48",
+        f"so **146/150** {pct(146, 150)} against **141/150** {pct(141, 150)} over three seeds each: within noise",
+        f"seed 1's 8/20 {pct(8, 20)} alone is within noise of its 2/20 {pct(2, 20)}",
+        f"29/60 {pct(29, 60)} against 4/60 {pct(4, 60)}, are apart", "within noise (53/60 against 58/60)",
+        "an AVX-512 EPYC (5.2 and 5.1 minutes for the U-Net's 4,000 steps"))
     says(ROOT / "docs" / "results.md", ("| U-Net absolute, seed 1 | 0/20 | 2/20 | 19/20 | 19/20 | 47/50, step 4,000 |",
-                 "delta 98/100 (93-99%), absolute 93/100 (86-97%) over two seeds each, within noise of each other"))
+                 "| U-Net delta, seed 2 | 0/20 | 8/20 | 19/20 | 20/20 | 48/50, step 4,000 |",
+                 "| U-Net absolute, seed 2 | 0/20 | 1/20 | 19/20 | 17/20 | 48/50, step 2,000 |",
+                 "delta 146/150 (93-99%), absolute 141/150 (89-97%) over three seeds each, within noise of each other",
+                 "29/60 (36-61%) against 4/60 (3-16%), are apart", "(53/60 against 58/60)"))
+    # the study's plot names each curve's CPU where a row mixes them
+    fig = converged.plot_converged(table, CURVES)
+    labels = {t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()}
+    assert any(t.startswith("Stack_unet_delta_seed2 (AMD AVX512)") for t in labels), labels
+    assert any(t.startswith("Stack_unet_delta_seed1 (AMD AVX2)") for t in labels), labels
 
 
 def test_the_absolute_transformer_stack_cell_reads_as_notebook_06_and_the_results_page_say():
@@ -269,13 +285,13 @@ def test_the_absolute_transformer_stack_cell_reads_as_notebook_06_and_the_result
     pooled = {(p["backbone"], p["action_space"]): p for p in table["recipes"] if p["task"] == "Stack"}
     seed0 = {(r["backbone"], r["action_space"]): r for r in table["cells"] if r["task"] == "Stack" and r["seed"] == 0}
     assert not apart(mine, seed0["transformer", "delta"]["ci95"])                    # 46/50: within noise
-    assert pooled["unet", "absolute"]["successes"] == 93 and not apart(mine, pooled["unet", "absolute"]["ci95"])
+    assert pooled["unet", "absolute"]["successes"] == 141 and not apart(mine, pooled["unet", "absolute"]["ci95"])
     assert seed0["unet", "delta"]["successes"] == 49 and not apart(mine, seed0["unet", "delta"]["ci95"])
-    assert pooled["unet", "delta"]["successes"] == 98 and apart(mine, pooled["unet", "delta"]["ci95"])
+    assert pooled["unet", "delta"]["successes"] == 146 and apart(mine, pooled["unet", "delta"]["ci95"])
     says(ROOT / "notebooks" / "06_design_choices.ipynb", ("14 (48–85%) at 2,000 and 16 (58–92%) at 4,000", "pick stacks **42/50** (71–92%)",
                  "(3 failures at the grasp, 3 in transport, 2 at the release)",
-                 "of the delta U-Net's seed 0 (49/50, 90–100%), but apart from the delta U-Net's two seeds pooled "
-                 "(98/100, 93–99%)"))
+                 "three seeds (141/150, 89–97%) and of the delta U-Net's seed 0 (49/50, 90–100%), but apart from the "
+                 "delta U-Net's three seeds pooled (146/150, 93–99%)"))
     says(ROOT / "docs" / "results.md", ("stacks **42/50 = 84% (71-92%)** of the evaluation episodes",
                  "| DP-T absolute: study episodes | 1/20 | 0/20 | 0/20 | 1/20 (1-24%) | 14/20 (48-85%) | 16/20 (58-92%) |"))
 
@@ -339,44 +355,64 @@ def test_the_same_recipe_with_the_flow_objective_is_a_cell_and_a_recipe_of_its_o
     assert [(p["objective"], p["seeds"]) for p in table["recipes"]] == [("epsilon", [3]), ("flow", [3])]
 
 
-def test_the_second_stack_transformer_seeds_read_as_notebook_06_and_the_results_page_say():
+def test_the_three_stack_transformer_seeds_read_as_notebook_06_and_the_results_page_say():
     table = converged.grid_table(CURVES)
     pts = lambda name: {p["step"]: p for p in json.loads((CURVES / f"{name}.json").read_text())["points"]}
     got = {(s, k): [pts(f"Stack_transformer_{s}_seed{k}")[step]["successes"] for step in (500, 1000, 2000, 4000)]
-           for s in ("delta", "absolute") for k in (0, 1)}
-    assert got == {("delta", 0): [0, 3, 10, 20], ("delta", 1): [1, 3, 13, 19],
-                   ("absolute", 0): [0, 1, 14, 16], ("absolute", 1): [0, 2, 14, 16]}
+           for s in ("delta", "absolute") for k in (0, 1, 2)}
+    assert got == {("delta", 0): [0, 3, 10, 20], ("delta", 1): [1, 3, 13, 19], ("delta", 2): [1, 5, 12, 18],
+                   ("absolute", 0): [0, 1, 14, 16], ("absolute", 1): [0, 2, 14, 16], ("absolute", 2): [1, 2, 13, 17]}
     rows = {(r["action_space"], r["seed"]): r for r in table["cells"] if (r["task"], r["backbone"]) == ("Stack", "transformer")}
     assert {k: (r["successes"], r["picked_step"], r["status"]) for k, r in rows.items()} == {
-        ("delta", 0): (46, 4000, "rising"), ("delta", 1): (48, 4000, "rising"),
-        ("absolute", 0): (42, 4000, "plateaued"), ("absolute", 1): (39, 4000, "plateaued")}
+        ("delta", 0): (46, 4000, "rising"), ("delta", 1): (48, 4000, "rising"), ("delta", 2): (46, 4000, "rising"),
+        ("absolute", 0): (42, 4000, "plateaued"), ("absolute", 1): (39, 4000, "plateaued"),
+        ("absolute", 2): (37, 4000, "rising")}
     assert all(r["reaches_0.9"] is None for (s, _), r in rows.items() if s == "absolute")
     curve = lambda name: json.loads((CURVES / f"{name}.json").read_text())
-    assert round(curve("Stack_transformer_delta_seed1")["points"][-1]["train_seconds"] / 60, 1) == 40.8
-    assert round(curve("Stack_transformer_absolute_seed1")["points"][-1]["train_seconds"] / 60, 1) == 35.2
+    minutes = lambda name: round(curve(name)["points"][-1]["train_seconds"] / 60, 1)
+    assert [minutes(f"Stack_transformer_delta_seed{k}") for k in (1, 2)] == [40.8, 16.7]
+    assert [minutes(f"Stack_transformer_absolute_seed{k}") for k in (1, 2)] == [35.2, 18.5]
     pooled = {(p["backbone"], p["action_space"]): p for p in table["recipes"] if (p["task"], p["obs"]) == ("Stack", "lowdim")}
-    k = {key: p["successes"] for key, p in pooled.items()}
-    assert k == {("transformer", "delta"): 94, ("transformer", "absolute"): 81, ("unet", "delta"): 98, ("unet", "absolute"): 93}
+    k = {key: (p["successes"], p["episodes"]) for key, p in pooled.items()}
+    assert k == {("transformer", "delta"): (140, 150), ("transformer", "absolute"): (118, 150),
+                 ("unet", "delta"): (146, 150), ("unet", "absolute"): (141, 150)}
     t_abs, t_delta, u_abs, u_delta = (pooled[key] for key in (("transformer", "absolute"), ("transformer", "delta"),
                                                              ("unet", "absolute"), ("unet", "delta")))
-    assert apart(t_abs, u_delta) and not apart(t_abs, u_abs) and not apart(t_delta, u_delta) and not apart(t_delta, u_abs)
-    assert apart(t_abs, t_delta) and t_delta["ci95"][0] - t_abs["ci95"][1] < 0.001          # "by a hair"
-    assert (f"{t_abs['ci95'][1]:.2%}", f"{t_delta['ci95'][0]:.2%}") == ("87.49%", "87.52%")
-    phases = json.loads((CURVES / "Stack_transformer_absolute_seed1_eval.json").read_text())["failure_phases"]
-    assert phases == {"grasp": 2, "transport": 6, "place": 1, "release": 2}
+    assert apart(t_abs, u_delta) and apart(t_abs, u_abs) and apart(t_abs, t_delta)    # apart from each of the three
+    assert not apart(t_delta, u_delta) and not apart(t_delta, u_abs) and not apart(u_abs, u_delta)   # "within noise of one another"
+    assert (f"{t_abs['ci95'][1]:.1%}", f"{t_delta['ci95'][0]:.1%}") == ("84.5%", "88.2%")
+    two = {p["action_space"]: p for p in converged.pool([r for r in table["cells"] if r["seed"] < 2])
+           if (p["task"], p["obs"], p["backbone"]) == ("Stack", "lowdim", "transformer")}       # why a third seed
+    assert (two["absolute"]["successes"], two["delta"]["successes"], two["delta"]["episodes"]) == (81, 94, 100)
+    assert (f"{two['absolute']['ci95'][1]:.2%}", f"{two['delta']['ci95'][0]:.2%}") == ("87.49%", "87.52%")
+    gaps = sorted(round(100 * (p["success_rate"] - t_abs["success_rate"])) for p in (t_delta, u_abs, u_delta))
+    assert (gaps[0], gaps[-1]) == (15, 19)                                             # "15 to 19 points"
+    phases = {k: json.loads((CURVES / f"Stack_transformer_absolute_seed{k}_eval.json").read_text())["failure_phases"]
+              for k in (0, 1, 2)}
+    assert phases[1] == {"grasp": 2, "transport": 6, "place": 1, "release": 2}
+    assert phases[2] == {"grasp": 6, "transport": 7, "place": 0, "release": 0}
+    assert (sum(f["transport"] for f in phases.values()), sum(sum(f.values()) for f in phases.values())) == (16, 32)
     says(ROOT / "notebooks" / "06_design_choices.ipynb", (
         "1, 3, 13 and 19 of the 20 study episodes at 500, 1,000, 2,000 and 4,000 steps, still rising at its end",
-        "its pick stacks **48/50** (87–99%)", "**94/100** (88–97%) against the delta U-Net's **98/100** (93–99%): within noise",
+        "its pick stacks **48/50** (87–99%)", "draws it again, 1, 5, 12 and 18 of 20, and its pick stacks **46/50** (81–97%)",
+        "**140/150** (88–96%) against the delta U-Net's **146/150** (93–99%): within noise",
         "its pick stacks **39/50** (65–87%), most of its failures in transport (6 of 11)",
-        "the absolute transformer stacks **81/100** (72–87%), apart from the delta U-Net's 98/100 (93–99%) and, by a hair, "
-        "from its own delta twin's 94/100 (88–97%", "it is within noise of the absolute U-Net's 93/100 (86–97%)",
-        "(94/100 against 98/100 over two seeds each)", "it reached 81/100 in 4,000 steps (35 minutes)",
-        "the one combination apart from both delta cells in 4,000 steps (from its delta twin by a hair)"))
+        "apart from its delta twin by a hair (81/100, 72–87%, against 94/100, 88–97%",
+        "2, 13 and 17 of 20 (its best at its last point, so labelled rising, and never at 90%)",
+        "its pick stacks **37/50** (60–84%), failing in transport and at the grasp (7 and 6 of 13)",
+        "the absolute transformer stacks **118/150** (71–84%), apart from each of the other three Stack recipes: the "
+        "delta transformer's 140/150 (88–96%), the absolute U-Net's 141/150 (89–97%) and the delta U-Net's 146/150 (93–99%)",
+        "Half of its 32 failures are in transport (16)", "the two together cost 15 to 19 points",
+        "(140/150 against 146/150 over three seeds each)", "it reached 118/150 in 4,000 steps (35 minutes)",
+        "the two together 15 to 19 points"))
     says(ROOT / "docs" / "results.md", (
         "| DP-T delta, seed 1 | 1/20 | 3/20 | 13/20 | 19/20 | 48/50, step 4,000 |",
+        "| DP-T delta, seed 2 | 1/20 | 5/20 | 12/20 | 18/20 | 46/50, step 4,000 |",
         "| DP-T absolute, seed 1 | 0/20 | 2/20 | 14/20 | 16/20 | 39/50, step 4,000 |",
-        "delta **94/100 (88-97%)**, absolute **81/100 (72-87%)**", "its interval ends at 87.49%, the twin's begins at 87.52%",
-        "most in transport (9 of the 19)"))
+        "| DP-T absolute, seed 2 | 1/20 | 2/20 | 13/20 | 17/20 | 37/50, step 4,000 |",
+        "delta **140/150 (88-96%)**, absolute **118/150 (71-84%)**", "its interval ends at 84.5%, the delta transformer's begins at 88.2%",
+        "one interval ended at 87.49%, the other began at 87.52%", "half in transport (16 of the 32)",
+        "18.5 and 16.7 min"))
 
 
 def test_the_lift_image_cells_read_as_notebook_06_and_the_results_page_say():

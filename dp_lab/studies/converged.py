@@ -177,7 +177,8 @@ def pool(rows: Sequence[dict]) -> list[dict]:
 
 def plot_converged(table: dict, curves: str | Path = "data/studies/curves"):
     """One row of axes a task (and observation): success against training steps and against minutes, a
-    line per cell."""
+    line per cell. Where a row's cells ran on more than one CPU, each line names its own: minutes compare
+    only within one."""
     import matplotlib.pyplot as plt
 
     from .curves import plot_learning_curves, read_curve
@@ -187,8 +188,10 @@ def plot_converged(table: dict, curves: str | Path = "data/studies/curves"):
         raise ValueError(f"{curves}: no cell of the converged grid is held there yet")
     fig, axes = plt.subplots(len(rows), 2, figsize=(10, 3.6 * len(rows)), sharey=True, squeeze=False)
     for row, (task, obs) in zip(axes, rows):
-        plot_learning_curves({r["cell"]: read_curve(Path(curves) / f"{r['cell']}.json")
-                              for r in table["cells"] if (r["task"], r.get("obs", "lowdim")) == (task, obs)}, axes=row)
+        cells = [r for r in table["cells"] if (r["task"], r.get("obs", "lowdim")) == (task, obs)]
+        mixed = len({r.get("machine") for r in cells}) > 1
+        label = lambda r: f"{r['cell']} ({(r.get('machine') or 'CPU not recorded').split(',')[0]})" if mixed else r["cell"]
+        plot_learning_curves({label(r): read_curve(Path(curves) / f"{r['cell']}.json") for r in cells}, axes=row)
         row[0].set_title(task if obs == "lowdim" else f"{task}, {obs}", fontsize=9, loc="left")
     fig.tight_layout()
     return fig
