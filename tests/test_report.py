@@ -48,11 +48,35 @@ def test_each_cell_records_its_demos_trains_and_counts_the_successes_within_200(
     assert report.plot_report(out).axes
 
 
+def test_an_image_cell_trains_lift_image_on_its_cameras_with_the_papers_crop_ratio():
+    assert report.base_config("lowdim") == get_preset("lift_lowdim")
+    cams = report.base_config("image", 96)
+    assert cams.obs.crop_size == 87 and cams.obs.image_keys == get_preset("lift_image").obs.image_keys
+    assert report.base_config("image", 84).obs.crop_size == get_preset("lift_image").obs.crop_size == 76
+    with pytest.raises(ValueError, match="expected one of lowdim, image"):
+        report.base_config("depth")
+
+
+@pytest.mark.full
+def test_an_image_cell_renders_its_demos_at_its_size_and_keeps_a_folder_of_its_own(tmp_path):
+    out = report.report_study(1, sources=("scripted",), budgets=("course",), episodes=1, max_steps=4, work=tmp_path,
+                              overrides=[*TINY, "obs.crop_size=28"], progress=False, log=lambda *_: None,
+                              obs="image", camera_size=32)
+    (row,) = out["rows"]
+    assert (row["obs"], row["camera_size"], row["train_steps"]) == ("image", 32, 4)
+    assert (tmp_path / "runs" / "scripted_course_n1_seed0_image32px" / "eval.json").exists()
+    buf = ReplayBuffer.open(tmp_path / "noise0_agentview_robot0_eye_in_hand_32px" / "buffer.zarr")
+    assert buf["agentview_image"].shape[1:] == (32, 32, 3)
+    assert "32 px cameras" in report.plot_report(out).axes[0].get_title()
+
+
 def test_the_command_refuses_what_it_cannot_run_in_one_line(tmp_path):
     base = [sys.executable, "-m", "dp_lab", "study", "report", "--json", str(tmp_path / "r.json"),
             "--plot", str(tmp_path / "r.png")]
     r = subprocess.run([*base, "--demos", "5", "6"], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "takes one count" in r.stderr
+    r = subprocess.run([*base, "--camera-size", "96"], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "cameras need --obs image" in r.stderr
     with pytest.raises(ValueError, match="demo source 'human'"):
         report.report_study(1, sources=("human",), work=tmp_path)
     assert not (tmp_path / "r.json").exists()

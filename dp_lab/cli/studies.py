@@ -206,18 +206,21 @@ def _study_regression(a: argparse.Namespace) -> int:
 
 def _study_report(a: argparse.Namespace) -> int:
     from .. import safety
-    from ..studies.report import plot_report, report_study
+    from ..studies.report import BUDGETS, REPORT_CAMERA_SIZE, SOURCES, plot_report, report_study
     demos = a.demos or [6]
     if len(demos) != 1:
         raise ValueError(f"study report --demos {' '.join(map(str, demos))}: the report study takes one count "
                          "(the report's: 6)")
+    if a.camera_size and a.obs != "image":
+        raise ValueError(f"study report --camera-size {a.camera_size}: cameras need --obs image")
     json_out = safety.Output(a.json, "study", a.overwrite)
     plot_out = safety.Output(a.plot, "plot", a.overwrite)
     safety.ready(json_out, plot_out)
     out = report_study(demos[0], seeds=a.seeds, episodes=a.episodes, max_steps=a.max_steps or 400,
-                       work=a.work or "outputs/report", workers=a.workers)
+                       work=a.work or "outputs/report", workers=a.workers, obs=a.obs,
+                       sources=a.sources or SOURCES, budgets=a.budgets or BUDGETS, camera_size=a.camera_size or REPORT_CAMERA_SIZE)
     return _write_study(a, json_out, plot_out, "report", out, plot_report, lambda c: (
-        f"{c['source']:>8} demos, {c['budget']:>6} budget, seed {c['train_seed']}: {_rate(c)}, "
+        f"{c.get('obs', 'lowdim')} {c['source']:>8} demos, {c['budget']:>6} budget, seed {c['train_seed']}: {_rate(c)}, "
         f"{c['successes_within_200']} within 200 actions"), rows="rows")
 
 
@@ -339,7 +342,14 @@ def register(sub) -> None:
     c.add_argument("--workers", type=whole(1, 64), default=2, help="design: cells trained at once, a core each; "
                    "the other studies: processes playing episodes (the same results as one)")
     c.add_argument("--obs", choices=["lowdim", "image"], default="lowdim",
-                   help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only)")
+                   help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only); "
+                   "report: the same, the cameras at --camera-size")
+    c.add_argument("--camera-size", type=whole(16, 512), default=None,
+                   help="report --obs image: the cameras' pixels (default 96, the report's)")
+    c.add_argument("--sources", nargs="+", choices=["keyboard", "scripted"], default=None,
+                   help="report: the demo sources (default both)")
+    c.add_argument("--budgets", nargs="+", choices=["report", "course"], default=None,
+                   help="report: the training budgets, in this order (default both)")
     c.add_argument("--backbones", nargs="+", choices=["unet", "transformer"], default=["unet", "transformer"],
                    help="design, tuning: the backbones of the grid")
     c.add_argument("--spaces", nargs="+", choices=["delta", "absolute"], default=["delta", "absolute"],
