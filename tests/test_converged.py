@@ -415,41 +415,64 @@ def test_the_three_stack_transformer_seeds_read_as_notebook_06_and_the_results_p
         "18.5 and 16.7 min"))
 
 
-def test_the_lift_image_cells_read_as_notebook_06_and_the_results_page_say():
-    table = converged.grid_table(CURVES)
-    rows = {(r["backbone"], r["action_space"]): r for r in table["cells"] if r["obs"] == "image"}
-    assert set(rows) == {("unet", "absolute"), ("transformer", "delta"), ("transformer", "absolute")}
-    assert all(r["task"] == "Lift" and r["seed"] == 0 and r["picked_step"] == 2000 for r in rows.values())
-    pts = lambda name: [p["successes"] for p in json.loads((CURVES / f"{name}.json").read_text())["points"]]
-    assert pts("Lift_image_unet_absolute_seed0") == [1, 0, 1, 2, 20]
-    assert pts("Lift_image_transformer_delta_seed0") == [2, 3, 4, 9, 11]
-    assert pts("Lift_image_transformer_absolute_seed0") == [1, 0, 6, 17, 20]
-    assert {k: (r["successes"], r["status"]) for k, r in rows.items()} == {
-        ("unet", "absolute"): (40, "rising"), ("transformer", "delta"): (26, "plateaued"),
-        ("transformer", "absolute"): (49, "rising")}
-    ev = json.loads((CURVES / "Lift_image_transformer_absolute_seed0_eval.json").read_text())
-    assert ev["camera_names"] == ["agentview", "robot0_eye_in_hand"] and ev["episodes"] == 50
+def test_the_lift_image_cells_planned_for_2000_steps_read_as_the_results_page_says():
+    """The first image runs (AVX2 EPYC, fp32): kept in data/studies/lift_image_2000 beside the absolute DP-T, which
+    stayed at its 2,000 steps in the grid."""
+    short = ROOT / "data" / "studies" / "lift_image_2000"
+    pts = lambda folder, name: [p["successes"] for p in json.loads((folder / f"{name}.json").read_text())["points"]]
+    ev = lambda folder, name: json.loads((folder / f"{name}_eval.json").read_text())
+    assert pts(short, "Lift_image_unet_absolute_seed0") == [1, 0, 1, 2, 20]
+    assert pts(short, "Lift_image_transformer_delta_seed0") == [2, 3, 4, 9, 11]
+    assert pts(CURVES, "Lift_image_transformer_absolute_seed0") == [1, 0, 6, 17, 20]
+    u_abs, t_delta = ev(short, "Lift_image_unet_absolute_seed0"), ev(short, "Lift_image_transformer_delta_seed0")
+    t_abs = ev(CURVES, "Lift_image_transformer_absolute_seed0")
+    assert (u_abs["successes"], t_delta["successes"], t_abs["successes"]) == (40, 26, 49)
+    assert all(e["checkpoint"].endswith("step_00002000.pt") and e["machine"].startswith("AMD AVX2,") for e in (u_abs, t_delta, t_abs))
+    assert t_abs["camera_names"] == ["agentview", "robot0_eye_in_hand"] and t_abs["episodes"] == 50
     shipped = json.loads((ROOT / "data" / "checkpoints" / "lift_image.json").read_text())
     assert shipped["eval"]["successes"] == 49 and shipped["config"] == "lift_image"     # the delta U-Net at 2,000 steps
     u_delta = {"ci95": shipped["eval"]["ci95"]}
-    t_abs, t_delta, u_abs = rows["transformer", "absolute"], rows["transformer", "delta"], rows["unet", "absolute"]
     assert not apart(t_abs, u_delta) and apart(t_delta, u_delta) and apart(t_delta, t_abs)
     assert apart(u_abs, u_delta) and apart(u_abs, t_abs)                                 # "narrowly"
     assert (f"{u_abs['ci95'][1]:.1%}", f"{t_abs['ci95'][0]:.1%}") == ("88.8%", "89.5%")
     from dp_lab.sim.evaluate import wilson_interval
     ci = lambda k: {"ci95": wilson_interval(k, 20)}
     assert apart(ci(20), ci(11)) and not apart(ci(17), ci(9))
-    minutes = {k: round(json.loads((CURVES / f"{r['cell']}.json").read_text())["points"][-1]["train_seconds"] / 60, 1)
-               for k, r in rows.items()}
-    assert minutes == {("unet", "absolute"): 18.5, ("transformer", "delta"): 16.1, ("transformer", "absolute"): 16.8}
-    says(ROOT / "notebooks" / "06_design_choices.ipynb", (
-        "The transformer with absolute actions lifts **49/50** (90–100%)", "lifts **26/50** (39–65%), apart from both",
-        "2, 3, 4, 9 and 11 of 20 from 125 to 2,000 steps", "16.1 minutes for 2,000 steps against the absolute U-Net's 18.5",
-        "17/20 after 1,000 steps and 20/20 after 2,000 (apart from the delta one's 11/20 there)",
-        "it lifts **40/50** (67–89%), apart from the two 49/50 cells, narrowly (89% against 90%)",
-        "the transformer with absolute actions, lifts 49/50, level with the delta U-Net"))
     says(ROOT / "docs" / "results.md", (
         "| DP-T absolute | 1/20 | 0/20 | 6/20 | 17/20 (64-95%) | 20/20 (84-100%) | 16.8 | 49/50 = 98% (90-100%), step 2,000 |",
         "| DP-T delta | 2/20 | 3/20 | 4/20 | 9/20 (26-66%) | 11/20 (34-74%) | 16.1 | 26/50 = 52% (39-65%), step 2,000 |",
         "| U-Net absolute | 1/20 | 0/20 | 1/20 | 2/20 (3-30%) | 20/20 (84-100%) | 18.5 | 40/50 = 80% (67-89%), step 2,000 |",
         "its interval ends at 88.8%", "theirs begin at 89.5%", "(20/20 against 11/20, apart; at 1,000, 17/20 against 9/20, within noise)"))
+
+
+def test_the_lift_image_cells_trained_to_4000_steps_are_all_within_noise_as_notebook_06_says():
+    table = converged.grid_table(CURVES)
+    rows = {(r["backbone"], r["action_space"]): r for r in table["cells"] if r["obs"] == "image"}
+    assert set(rows) == {("unet", "absolute"), ("transformer", "delta"), ("transformer", "absolute")}
+    assert all(r["task"] == "Lift" and r["seed"] == 0 for r in rows.values())
+    pts = lambda r: [p["successes"] for p in json.loads((CURVES / f"{r['cell']}.json").read_text())["points"]]
+    long = {k: r for k, r in rows.items() if k != ("transformer", "absolute")}
+    assert all(r["last_step"] == 4000 and r["machine"].startswith("AMD AVX512,") for r in long.values())
+    assert pts(rows["transformer", "delta"]) == [1, 5, 5, 7, 14, 20]
+    assert pts(rows["unet", "absolute"]) == [0, 0, 1, 1, 19, 20]
+    assert {k: (r["successes"], r["picked_step"]) for k, r in rows.items()} == {
+        ("unet", "absolute"): (50, 4000), ("transformer", "delta"): (46, 4000), ("transformer", "absolute"): (49, 2000)}
+    shipped = json.loads((ROOT / "data" / "checkpoints" / "lift_image.json").read_text())
+    cells = [*rows.values(), {"ci95": shipped["eval"]["ci95"]}]   # the delta U-Net: the shipped lift_image, 49/50
+    for a in cells:                                                # "all four within noise of one another"
+        assert not any(apart(a, b) for b in cells)
+    minutes = {k: round(json.loads((CURVES / f"{r['cell']}.json").read_text())["points"][-1]["train_seconds"] / 60, 1)
+               for k, r in long.items()}
+    assert minutes == {("unet", "absolute"): 19.0, ("transformer", "delta"): 17.5}
+    from dp_lab.sim.evaluate import wilson_interval
+    ci = lambda k: {"ci95": wilson_interval(k, 20)}
+    assert not apart(ci(14), ci(11)) and not apart(ci(19), ci(20))   # step 2,000 of the longer runs and of the shorter
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", (
+        "**all four within noise of one another**", "lifts **46/50** (81–97%) at 4,000",
+        "1, 5, 5, 7, 14 and 20 of 20 from 125 to 4,000 steps", "lifts **50/50** (93–100%) at 4,000",
+        "read 14/20 and 19/20, within noise of the shorter runs' 11/20 and 20/20 there", "17.5 and 19 minutes",
+        "they lift 46/50 and 50/50, all four image cells within noise of one another"))
+    says(ROOT / "docs" / "results.md", (
+        "| U-Net absolute | 0/20 | 0/20 | 1/20 | 1/20 | 19/20 | 20/20 (84-100%) | 19.0 | 50/50 = 100% (93-100%), step 4,000 |",
+        "| DP-T delta | 1/20 | 5/20 | 5/20 | 7/20 | 14/20 | 20/20 (84-100%) | 17.5 | 46/50 = 92% (81-97%), step 4,000 |",
+        "**All four within noise of one another**", "1.73-1.75x fp32"))

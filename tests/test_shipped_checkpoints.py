@@ -69,6 +69,14 @@ def test_first_recorded_episodes_replay(name, n):
         assert all(abs(g["steps"] - w["steps"]) <= 0.5 * w["steps"] for g, w in zip(got, want)), (got, want)
 
 
+def test_an_evaluation_names_the_precision_its_checkpoint_trained_in():
+    """``train_precision``: what the training steps ran in, from the checkpoint's meta (``auto`` picks bf16
+    where it measures faster, so a run's record must say which it got); None for a checkpoint older than that."""
+    res = evaluate_checkpoint(CKPTS / "stack_lowdim_transformer.pt", episodes=1, max_steps=2, progress=False)
+    assert res["train_precision"] == "fp32"
+    assert evaluate_checkpoint(CKPTS / "lift_lowdim.pt", episodes=1, max_steps=2, progress=False)["train_precision"] is None
+
+
 def test_every_record_names_the_kind_of_cpu_it_was_evaluated_on():
     """What the replay test compares: "<vendor> <ISA>, ..." as ``evaluate_checkpoint`` writes it."""
     import re

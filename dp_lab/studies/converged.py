@@ -151,7 +151,8 @@ def grid_table(curves: str | Path = "data/studies/curves", budgets: Sequence[flo
                      "plateau": brief(by_step.get((curve["plateau"] or {}).get("step"))),
                      "reaches_0.9": None if reach is None else brief(by_step[reach["step"]]),
                      "picked_step": picked, "successes": ev["successes"], "episodes": ev["episodes"],
-                     "success_rate": ev["success_rate"], "ci95": ev["ci95"], "machine": ev.get("machine")})
+                     "success_rate": ev["success_rate"], "ci95": ev["ci95"], "machine": ev.get("machine"),
+                     "train_precision": ev.get("train_precision")})
     return {"budget_minutes": list(budgets), "cells": rows, "recipes": pool(rows)}
 
 

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Sequence
 
 __all__ = ["REPORT_RECIPE", "REPORT_EPOCHS", "SOURCES", "BUDGETS", "OBS", "REPORT_CAMERA_SIZE", "budget_config",
-           "base_config", "report_study", "plot_report"]
+           "base_config", "report_study", "input_of", "plot_report"]
 
 REPORT_RECIPE = ("train.lr=1e-4", "train.warmup_steps=500", "train.batch_size=64")   # the reference Colab's
 REPORT_EPOCHS = 100
@@ -129,27 +129,34 @@ def report_study(n_demos: int = 6, sources: Sequence[str] = SOURCES, budgets: Se
     return {"n_demos": n_demos, "max_steps": max_steps, "seeds": [int(s) for s in seeds], "rows": rows}
 
 
+def input_of(row: dict) -> str:
+    """What a row's policy saw: ``"low-dim"`` or ``"<size> px cameras"``."""
+    return f"{row['camera_size']} px cameras" if row.get("obs") == "image" else "low-dim"
+
+
 def plot_report(result: dict):
-    """Success with its Wilson interval for each demo source and budget, within 200 and within
-    ``max_steps`` actions."""
+    """Success with its Wilson interval for each demo source, budget and input, within 200 and within
+    ``max_steps`` actions (rows of several studies may be joined in one ``result``)."""
     import matplotlib.pyplot as plt
 
     from ..sim.evaluate import wilson_interval
 
     rows = result["rows"]
-    cells = sorted({(r["source"], r["budget"]) for r in rows}, key=lambda c: (SOURCES.index(c[0]), BUDGETS.index(c[1])))
-    inputs = sorted({f"{r['camera_size']} px cameras" if r.get("obs") == "image" else "low-dim" for r in rows})
-    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    cells = sorted({(r["source"], r["budget"], input_of(r)) for r in rows},
+                   key=lambda c: (c[2] != "low-dim", c[2], SOURCES.index(c[0]), BUDGETS.index(c[1])))
+    inputs = sorted({c[2] for c in cells})
+    fig, ax = plt.subplots(figsize=(max(6.4, 1.3 * len(cells)), 3.4))
     for j, (key, label) in enumerate((("successes_within_200", f"within {LIFT_STEPS} actions"),
                                       ("successes", f"within {result['max_steps']} actions"))):
-        for i, (source, budget) in enumerate(cells):
-            got = [r for r in rows if (r["source"], r["budget"]) == (source, budget)]
+        for i, cell in enumerate(cells):
+            got = [r for r in rows if (r["source"], r["budget"], input_of(r)) == cell]
             k, n = sum(r[key] for r in got), sum(r["episodes"] for r in got)
             lo, hi = wilson_interval(k, n)
             x = i + (j - 0.5) * 0.36
             ax.bar(x, k / n, 0.34, color=f"C{j}", label=label if i == 0 else None)
             ax.errorbar(x, k / n, [[k / n - lo], [hi - k / n]], color="k", capsize=3, lw=1)
-    ax.set_xticks(range(len(cells)), [f"{s} demos\n{b} budget" for s, b in cells], fontsize=8)
+    ax.set_xticks(range(len(cells)), [f"{s} demos\n{b} budget" + (f"\n{i}" if len(inputs) > 1 else "")
+                                      for s, b, i in cells], fontsize=8)
     ax.set(ylim=(0, 1.05), ylabel="success, evaluation episodes",
            title=f"Lift from {result['n_demos']} demos, {', '.join(inputs)}")
     ax.legend(fontsize=8)
