@@ -10,6 +10,7 @@ import pytest
 from dp_lab.config import get_preset
 from dp_lab.data.replay_buffer import ReplayBuffer
 from dp_lab.studies import data_scaling, report
+from claims import apart, says
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["unet.down_dims=[16,32]", "unet.diffusion_step_embed_dim=16", "train.batch_size=16", "train.warmup_steps=2",
@@ -89,7 +90,6 @@ def test_notebook_03_and_the_shipped_policy_read_the_report_study_as_it_is():
     rows = {(r["source"], r["budget"]): r for r in study["rows"]}
     assert study["study"] == "report" and study["n_demos"] == 6 and len(rows) == 4
     assert all(r["episodes"] == 50 and r["seed_start"] == 1_000_000 and r["max_steps"] == 400 for r in rows.values())
-    apart = lambda a, b: a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0]
     for source in ("keyboard", "scripted"):                       # the Colab's budget fails with either demos ...
         assert rows[source, "report"]["successes"] == 0
         assert apart(rows[source, "report"], rows[source, "course"])   # ... and the course's does not
@@ -121,3 +121,43 @@ def test_notebook_03_and_the_shipped_policy_read_the_report_study_as_it_is():
                 f"{r['successes']}/50 ({lo:.0%}-{hi:.0%})".replace("%-", "-"))
         assert said in page, said
     assert f"({kc['mean_steps']:.0f} actions an episode on average, against {sc['mean_steps']:.0f})" in page
+
+
+def test_notebook_03_and_the_results_page_read_the_camera_cells_as_they_are():
+    """Notebook 03, section 1: from the cameras the budget decides first, then six demos cost, whatever their kind
+    or size (one row a command, three shipped studies)."""
+    import json
+    shipped = lambda name: json.loads((ROOT / "data" / "studies" / name).read_text())["rows"]
+    cams = {(r["source"], r["budget"], r["camera_size"]): r
+            for name in ("report_image.json", "report_image_84px.json", "report_image_scripted.json") for r in shipped(name)}
+    states = {(r["source"], r["budget"]): r for r in shipped("report.json")}
+    assert set(cams) == {("keyboard", "report", 96), ("keyboard", "course", 96), ("keyboard", "course", 84),
+                         ("scripted", "course", 96)}
+    for r in cams.values():
+        assert r["obs"] == "image" and r["episodes"] == 50 and r["seed_start"] == 1_000_000 and r["max_steps"] == 400
+        assert r["train_config"]["obs"]["crop_size"] == {96: 87, 84: 76}[r["camera_size"]]
+        assert r["train_config"]["obs"]["image_keys"] == ["agentview_image", "robot0_eye_in_hand_image"]
+    assert cams["keyboard", "report", 96]["successes"] == 0 and cams["keyboard", "report", 96]["train_config"]["train"]["lr"] == 1e-4
+    course = [cams["keyboard", "course", 96], cams["keyboard", "course", 84], cams["scripted", "course", 96]]
+    assert [r["successes"] for r in course] == [14, 22, 26]
+    assert not any(apart(a, b) for a in course for b in course)                 # within noise of one another
+    assert apart(cams["keyboard", "course", 96], states["keyboard", "course"])   # each apart from its low-dim twin
+    assert apart(cams["keyboard", "course", 84], states["keyboard", "course"])
+    assert apart(cams["scripted", "course", 96], states["scripted", "course"])
+    says(ROOT / "notebooks" / "03_train_lift.ipynb", (
+        "the 6 keyboard demos on the Colab's budget lift nothing again: 0/50 (0–7%)",
+        "they lift 14/50 (17–42%), apart from the 45/50 the same demos give from states",
+        "the same cell lifts 22/50 (31–58%), within noise of 96 px", "The smooth demos at 96 px lift 26/50 (39–65%), "
+        "within noise of the keyboard ones and apart from their own 49/50", "in 14 to 26 of 50 episodes",
+        "and 38/50 (62–86%) trained again here in bf16"))
+    noisy = json.loads((ROOT / "data" / "studies" / "lift_data_image_5_bf16.json").read_text())["rows"][0]
+    fp32 = next(r for r in json.loads((ROOT / "data" / "studies" / "lift_data_image.json").read_text())["rows"]
+                if r["n_demos"] == 5)
+    assert (noisy["successes"], noisy["precision"], noisy["action_noise"], fp32["successes"]) == (38, "bf16", 0.2, 44)
+    assert not apart(noisy, fp32) and not apart(noisy, cams["scripted", "course", 96])
+    assert apart(noisy, cams["keyboard", "course", 96]) and apart(noisy, cams["keyboard", "course", 84])
+    says(ROOT / "docs" / "results.md", (
+        "| keyboard | 96 px | report: 1,800 steps of 64, 10.9 min | 0/50 (0-7%) | 0/50 |",
+        "| keyboard | 96 px | course: 2,000 steps of 64, 10.2 min | 14/50 (17-42%) | 14/50 |",
+        "| keyboard | 84 px | course: 2,000 steps of 64, 7.9 min | 22/50 (31-58%) | 12/50 |",
+        "| scripted | 96 px | course: 2,000 steps of 64, 10.9 min | 26/50 (39-65%) | 25/50 |"))

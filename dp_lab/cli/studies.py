@@ -341,15 +341,7 @@ def register(sub) -> None:
                    "tuning: each learning curve's episodes")
     c.add_argument("--workers", type=whole(1, 64), default=2, help="design: cells trained at once, a core each; "
                    "the other studies: processes playing episodes (the same results as one)")
-    c.add_argument("--obs", choices=["lowdim", "image"], default="lowdim",
-                   help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only); "
-                   "report: the same, the cameras at --camera-size")
-    c.add_argument("--camera-size", type=whole(16, 512), default=None,
-                   help="report --obs image: the cameras' pixels (default 96, the report's)")
-    c.add_argument("--sources", nargs="+", choices=["keyboard", "scripted"], default=None,
-                   help="report: the demo sources (default both)")
-    c.add_argument("--budgets", nargs="+", choices=["report", "course"], default=None,
-                   help="report: the training budgets, in this order (default both)")
+    _observation_args(c)
     c.add_argument("--backbones", nargs="+", choices=["unet", "transformer"], default=["unet", "transformer"],
                    help="design, tuning: the backbones of the grid")
     c.add_argument("--spaces", nargs="+", choices=["delta", "absolute"], default=["delta", "absolute"],
@@ -369,3 +361,17 @@ def register(sub) -> None:
     c.add_argument("--plot", required=True, help="a .png")
     add_overwrite(c)
     c.set_defaults(func=cmd_study)
+
+
+def _observation_args(c) -> None:
+    """What the policies see (design, report), and the report study's own choices: the cameras' size and which
+    demo sources and budgets it trains."""
+    c.add_argument("--obs", choices=["lowdim", "image"], default="lowdim",
+                   help="design: low-dim observations, or both cameras at 84 px plus proprioception (Lift only); "
+                   "report: the same, the cameras at --camera-size")
+    c.add_argument("--camera-size", type=whole(16, 512), default=None,
+                   help="report --obs image: the cameras' pixels (default 96, the report's)")
+    c.add_argument("--sources", nargs="+", choices=["keyboard", "scripted"], default=None,
+                   help="report: the demo sources (default both)")
+    c.add_argument("--budgets", nargs="+", choices=["report", "course"], default=None,
+                   help="report: the training budgets, in this order (default both)")
