@@ -96,6 +96,7 @@ def report_study(n_demos: int = 6, sources: Sequence[str] = SOURCES, budgets: Se
     from ..config import with_overrides
     from ..data.replay_buffer import ReplayBuffer
     from ..sim.envs import EVAL_SEEDS_START
+    from ..sim.interface import camera_names_for
     from .data_scaling import prepare_data, run_cell, window_count
 
     for s in sources:
@@ -104,8 +105,6 @@ def report_study(n_demos: int = 6, sources: Sequence[str] = SOURCES, budgets: Se
     for b in budgets:
         if b not in BUDGETS:
             raise ValueError(f"budget {b!r}: expected one of {', '.join(BUDGETS)}")
-    from ..sim.interface import camera_names_for
-
     work, base, rows = Path(work), base_config(obs, camera_size), []
     cameras, size = camera_names_for(base.obs.keys), int(camera_size)
     tag = f"_image{size}px" if cameras else ""   # low-dim cells keep the folders they had
