@@ -262,7 +262,7 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     out.update(checkpoint=str(checkpoint), config=cfg.name, objective=cfg.model.objective, sampler=sampler,
                num_inference_steps=steps, timestep_spacing=policy.diffusion.spacing(getattr(policy, "_spacing", None)),
                n_action_steps=policy.n_action_steps, workers=workers,
-               train_precision=getattr(policy, "meta", {}).get("precision"),   # what its steps ran in (fp32, bf16)
+               train_precision=policy.meta.get("precision"),   # what its steps ran in (fp32, bf16)
                machine=f"{cpu_kind()}, {platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}")
     if json_out:
         safety.write_json(json_out, out)
