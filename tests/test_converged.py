@@ -167,7 +167,7 @@ def test_notebook_06_and_the_results_page_read_the_transformers_stack_cell_as_it
 
 def test_the_regression_baseline_in_both_action_spaces_is_read_as_it_is():
     """Notebook 06 and the results page: the MSE baseline is not worse with absolute actions (ahead, at the
-    edge of noise on Lift, within noise on Stack), and diffusion's lead is larger in delta space."""
+    edge of noise on Lift, within noise on Stack), and diffusion is apart from it only on Stack, delta."""
     from dp_lab.sim.evaluate import wilson_interval
     reg = json.loads((ROOT / "data" / "studies" / "regression_spaces.json").read_text())
     assert reg["study"] == "regression" and len(reg["cells"]) == 8
@@ -198,8 +198,9 @@ def test_the_regression_baseline_in_both_action_spaces_is_read_as_it_is():
                 phases[k] = phases.get(k, 0) + v
     assert phases["place"] == 16 and sum(phases.values()) == 21
     says(ROOT / "notebooks" / "06_design_choices.ipynb", ("98/100 against 88/100 on Lift (the intervals touch at 93%: at the edge of noise)",
-                 "88/100 against 79/100 on Stack (within noise)", "on Stack 49/50 against 79/100, apart",
-                 "with absolute actions 46/50 against 88/100, within noise", "16 of the delta regression's 21 Stack failures"))
+                 "88/100 against 79/100 on Stack (within noise)", "Stack with delta actions: 49/50 against 79/100",
+                 "With absolute actions on Stack (46/50 against 88/100), and on Lift in both action spaces, the two are within noise",
+                 "16 of the delta regression's 21 Stack failures"))
     says(ROOT / "docs" / "results.md", ("| Lift | delta | 44 + 44 = 88/100 (80-93%) | 50/50 (93-100%) |",
                  "| Stack | delta | 40 + 39 = 79/100 (70-86%); 16 of its 21 failures at the place | 49/50 (90-100%) |",
                  "| Stack | absolute | 47 + 41 = 88/100 (80-93%); 9 of 12 at the place | 46/50 (81-97%) |"))

@@ -115,6 +115,10 @@ def test_notebook_03_and_the_shipped_policy_read_the_report_study_as_it_is():
     assert apart(k200, s200) and not apart(kc, sc)   # the keyboard's cost: in time, not in skill
     assert "(the report had 6)" not in text   # the 6-against-5 of before
     page = " ".join((ROOT / "docs" / "results.md").read_text().split())
+    for where in (text, page):   # 5 demos are one fewer than the report's, never "the report's budget"
+        assert "report's budget of 5" not in where and "Five demos are the report's budget" not in where
+    assert "Five demos, one fewer than the report's six, are enough for a working policy" in text
+    assert "On 5 demos, one fewer than the summer report's 6" in page
     for (source, budget), r in rows.items():
         lo, hi = r["ci95"]
         said = (f"| {budget}: {r['train_steps']:,} steps of {r['batch_size']}, {r['train_seconds'] / 60:.1f} min | "

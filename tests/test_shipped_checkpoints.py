@@ -199,3 +199,23 @@ def test_notebook_07_labels_the_image_policies_under_trained_with_their_epochs()
                  f"({ep['square_lowdim_mh']} and {ep['square_lowdim']} epochs)"):
         assert said in text, said
     assert "cost the course's Square policy 28 points" not in text
+
+
+def test_notebook_07_counts_the_grasp_failures_over_all_episodes_where_they_separate():
+    """'More episodes fail at the grasp': 14 of 50 against 2 of 50 separate; as shares of the failures
+    (14 of 26, 2 of 12) they would not, so the notebook states the episodes."""
+    from dp_lab.sim.evaluate import wilson_interval
+
+    rec = {n: json.loads((CKPTS / f"{n}.json").read_text())["eval"] for n in ("square_lowdim", "square_lowdim_mh")}
+    grasp = {n: r["failure_phases"]["grasp"] for n, r in rec.items()}
+    fails = {n: r["episodes"] - r["successes"] for n, r in rec.items()}
+    assert (grasp, fails) == ({"square_lowdim": 2, "square_lowdim_mh": 14}, {"square_lowdim": 12, "square_lowdim_mh": 26})
+    ph, mh = wilson_interval(2, 50), wilson_interval(14, 50)
+    assert ph[1] < mh[0]                                                   # apart over the 50 episodes
+    assert wilson_interval(2, 12)[1] >= wilson_interval(14, 26)[0]         # and not as shares of the failures
+    pct = lambda ci: "{:.0%}-{:.0%}".format(*ci).replace("%-", "-")
+    nb = json.loads((CKPTS.parents[1] / "notebooks" / "07_benchmark.ipynb").read_text())
+    text = " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
+    assert (f"14 of the mh policy's 50 episodes never held the nut ({pct(mh)}), against 2 of the ph policy's 50 "
+            f"({pct(ph)}), apart") in text
+    assert "The failures move to the grasp" not in text
