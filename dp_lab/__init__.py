@@ -23,7 +23,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "Config": "config", "HorizonConfig": "config", "SchedulerConfig": "config", "TrainConfig": "config",
     "UnetConfig": "config", "ModelConfig": "config", "TransformerConfig": "config", "FlowConfig": "config",
-    "TeacherConfig": "config", "get_preset": "config",
+    "TeacherConfig": "config", "PrivilegedConfig": "config", "get_preset": "config",
     "ConditionalDiffusion": "policy.diffusion", "EMA": "core.ema", "ConditionalUnet1D": "nets.unet1d",
     "TransformerForDiffusion": "nets.transformer",
     "MinMaxNormalizer": "core.normalize", "DDIMScheduler": "core.schedulers", "DDPMScheduler": "core.schedulers",

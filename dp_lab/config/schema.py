@@ -8,6 +8,7 @@ A run is described by one :class:`Config` made of these parts:
 * :class:`SchedulerConfig` the noise schedule and how to sample at evaluation (objective "epsilon");
 * :class:`FlowConfig`      flow matching's time scale and integrator (objective "flow");
 * :class:`TeacherConfig`   a trained policy whose noise-to-chunk map a flow student learns (reflow);
+* :class:`PrivilegedConfig` the image encoders taught the simulator's state first, then the policy on them;
 * :class:`HorizonConfig`   T_o, T_p, T_a (see the timeline below);
 * :class:`TrainConfig`     the optimiser, EMA and loop settings;
 * :class:`ObsConfig`       which observations the policy sees, and its image encoder;
@@ -19,7 +20,7 @@ and ``true``, a list of keys refuses a bare string), then its range, with a sane
 Configs read from ``--set`` (:func:`~dp_lab.config.overrides.with_overrides`) and from checkpoints go through the same checks.
 ``Config.to_dict()`` gives plain data (what checkpoints store) and ``Config.from_dict`` reads it back;
 ``replace(cfg, train=...)`` adjusts one. The named recipes are in :mod:`dp_lab.config.presets`.
-Over 300 lines: the ten parts of a run, each field with its meaning and its range, on one page.
+Over 300 lines: the eleven parts of a run, each field with its meaning and its range, on one page.
 
 The horizons, at time step t (``o`` observed, ``a`` executed, ``p`` predicted)::
 
@@ -192,6 +193,22 @@ class TeacherConfig:
 
 
 @dataclass(frozen=True)
+class PrivilegedConfig:
+    targets: tuple[str, ...] = ()  # low-dim keys the image encoders learn to predict from the cameras alone: a
+                                   # pretraining run (its loss is their MSE), not a policy; (): a policy run
+    encoders: str = ""             # a run's checkpoint (a pretraining run's, or any image policy's): this policy's
+                                   # image encoders start from its EMA weights; "": from scratch
+    freeze: bool = False           # keep those encoders fixed (cheaper steps); false: fine-tune them
+
+    def __post_init__(self):
+        check_types(self)
+        require(not (self.targets and self.encoders), "PrivilegedConfig",
+                "a pretraining run (targets) starts its encoders from scratch: set targets or encoders, not both")
+        require(not self.freeze or bool(self.encoders), "PrivilegedConfig.freeze",
+                "freezes encoders taken from a checkpoint: set privileged.encoders too")
+
+
+@dataclass(frozen=True)
 class HorizonConfig:
     n_obs_steps: int = 2       # T_o, observations the policy conditions on
     horizon: int = 16          # T_p, actions predicted per inference
@@ -316,6 +333,7 @@ class Config:
     scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
     flow: FlowConfig = field(default_factory=FlowConfig)
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    privileged: PrivilegedConfig = field(default_factory=PrivilegedConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
@@ -331,6 +349,15 @@ class Config:
         check_types(self)
         require(not self.teacher.checkpoint or self.model.objective == "flow", "Config.teacher",
                 "a student learns its teacher's couplings as a flow: set model.objective=flow")
+        pc = self.privileged
+        require(not (pc.targets or pc.encoders) or bool(self.obs.image_keys), "Config.privileged",
+                "needs image encoders: set obs.image_keys")
+        require(not (pc.targets and self.teacher.checkpoint), "Config.privileged",
+                "a pretraining run (privileged.targets) has no teacher")
+        require(not (pc.encoders and self.teacher.checkpoint and self.teacher.init_from_teacher), "Config.privileged",
+                "teacher.init_from_teacher would load the teacher's encoders over privileged.encoders: set it false")
+        bad = [k for k in pc.targets if k in self.obs.image_keys or k in ACTION_SPACES.values()]
+        require(not bad, "PrivilegedConfig.targets", f"{bad} are not low-dim state keys (images or actions)")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict of str/int/float/bool/list, safe for ``torch.load(weights_only=True)``."""
@@ -345,7 +372,8 @@ class Config:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Config":
         parts = {"model": ModelConfig, "unet": UnetConfig, "transformer": TransformerConfig,
-                 "scheduler": SchedulerConfig, "flow": FlowConfig, "teacher": TeacherConfig, "horizon": HorizonConfig, "train": TrainConfig,
+                 "scheduler": SchedulerConfig, "flow": FlowConfig, "teacher": TeacherConfig,
+                 "privileged": PrivilegedConfig, "horizon": HorizonConfig, "train": TrainConfig,
                  "obs": ObsConfig, "data": DataConfig}
         kwargs = {}
         for key, value in d.items():

@@ -10,6 +10,11 @@ training windows (see ``dp_lab.data.sampler``). Low-dim obs and actions are min-
 uint8 until the encoder.
 
 The policy holds no rollout state: the observation history lives in ``dp_lab.sim.rollout``.
+
+A privileged pretraining run (``cfg.privileged.targets``, :mod:`dp_lab.training.privileged`) builds
+the same encoders with a linear head on them, and its loss is the state it must read from the cameras::
+
+    images {camera: (B, T_o, H, W, 3)} --encoders--> (B, T_o, cameras * D_img) --state_head--> normalised targets
 """
 
 from __future__ import annotations
@@ -33,7 +38,8 @@ class DiffusionPolicy(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.shapes = {k: (list(v) if isinstance(v, (list, tuple)) else int(v)) for k, v in shapes.items()}
-        missing = [k for k in ("action",) + cfg.obs.keys if k not in self.shapes]
+        self.targets = cfg.privileged.targets
+        missing = [k for k in ("action",) + cfg.obs.keys + self.targets if k not in self.shapes]
         if missing:
             raise ValueError(f"DiffusionPolicy: no shape for {missing}; shapes has {sorted(self.shapes)}")
         self.n_obs_steps = cfg.horizon.n_obs_steps
@@ -42,7 +48,7 @@ class DiffusionPolicy(nn.Module):
         self.obs_keys = cfg.obs.keys
         self.action_dim = int(self.shapes["action"])
         self.normalizers = nn.ModuleDict({k: MinMaxNormalizer(int(self.shapes[k]))
-                                          for k in ("action",) + cfg.obs.lowdim_keys})
+                                          for k in dict.fromkeys(("action",) + cfg.obs.lowdim_keys + self.targets)})
         self.image_encoders = nn.ModuleDict({
             k: ImageEncoder(cfg.obs.crop_size, cfg.obs.image_channels, cfg.obs.num_keypoints,
                             cfg.obs.image_feature_dim) for k in cfg.obs.image_keys})
@@ -51,6 +57,10 @@ class DiffusionPolicy(nn.Module):
                                               cfg.unet, cfg.scheduler, backbone=cfg.model.backbone,
                                               transformer=cfg.transformer, n_obs_steps=self.n_obs_steps,
                                               objective=cfg.model.objective, flow=cfg.flow)
+        if self.targets:   # the denoising network stays as built, and out of training (no gradient, no EMA average)
+            self.state_head = nn.Linear(cfg.obs.image_feature_dim * len(cfg.obs.image_keys),
+                                        sum(int(self.shapes[k]) for k in self.targets))
+            self.diffusion.requires_grad_(False)
 
     def optim_groups(self, weight_decay: float) -> list[dict]:
         """AdamW groups. The U-Net policy: one group, every parameter in module order (as before the
@@ -110,6 +120,8 @@ class DiffusionPolicy(nn.Module):
         With a ``teacher`` (reflow, :mod:`dp_lab.training.teacher`) the demo's actions are replaced by
         the teacher's chunk for the same observation from the same noise, so the flow learns the
         teacher's noise-to-chunk map, a coupling whose straight paths cross less than the demos'."""
+        if self.targets:
+            return self.state_loss(batch["obs"], generator=generator)
         action = batch["action"]
         if action.shape[1:] != (self.horizon, self.action_dim):
             raise ValueError(f"batch action is {tuple(action.shape)}, the policy predicts (B, {self.horizon}, "
@@ -121,6 +133,16 @@ class DiffusionPolicy(nn.Module):
             action = teacher.predict_action(batch["obs"], noise=noise)["action_pred"].to(action.dtype)
         return self.diffusion.compute_loss(self.normalizers["action"].normalize(action), cond, noise=noise,
                                            generator=generator)
+
+    def state_loss(self, obs: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """A pretraining run's loss: the MSE of the normalised targets at every observed step, predicted
+        from the camera images alone (no low-dim input)."""
+        self._check_obs(obs)
+        b, t = obs[self.obs_keys[0]].shape[:2]
+        feats = [enc(obs[k].reshape(b * t, *obs[k].shape[2:]), generator=generator).reshape(b, t, -1)
+                 for k, enc in self.image_encoders.items()]
+        want = torch.cat([self.normalizers[k].normalize(obs[k].float()) for k in self.targets], dim=-1)
+        return nn.functional.mse_loss(self.state_head(torch.cat(feats, dim=-1)), want)
 
     forward = compute_loss  # DistributedDataParallel wraps forward()
 
@@ -157,6 +179,9 @@ class DiffusionPolicy(nn.Module):
                        timestep_spacing: str | None = None) -> dict[str, torch.Tensor]:
         """obs {key: (B, T_o, ...)} -> {"action": (B, T_a, D_a), "action_pred": (B, T_p, D_a)}, env units.
         ``noise`` (B, T_p, D_a): the starting noise, in place of a draw."""
+        if self.targets:
+            raise ValueError(f"this is a privileged pretraining run (it predicts {list(self.targets)}), not a policy: "
+                             "train a policy on its encoders with --set privileged.encoders=<its checkpoint>")
         device = next(self.parameters()).device
         obs = {k: torch.as_tensor(v).to(device) for k, v in obs.items()}
         cond = self.encode_obs(obs)

@@ -246,6 +246,9 @@ def evaluate_checkpoint(checkpoint: str | os.PathLike, episodes: int = 50, seed:
     json_out = safety.Output(json_path, "eval", overwrite, reads=[checkpoint]) if json_path else None
     safety.ready(vid_out, json_out)
     policy = load_policy(checkpoint)
+    if policy.targets:   # before any episode
+        raise ValueError(f"{checkpoint} is a privileged pretraining run (it predicts {list(policy.targets)}), not a "
+                         "policy: train one on its encoders (--set privileged.encoders=...) and evaluate that")
     policy.configure_inference(sampler=sampler, num_inference_steps=num_inference_steps,
                                n_action_steps=n_action_steps, timestep_spacing=timestep_spacing)
     cfg = policy.cfg

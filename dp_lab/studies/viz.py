@@ -85,7 +85,8 @@ def plot_metrics(metrics_path, axes=None):
     axes[0].set_yscale("log")
     axes[0].set_xlabel("step")
     axes[0].legend(fontsize=8)
-    mse = [(r["step"], r["train_action_mse_error"]) for r in rows if "train_action_mse_error" in r]
+    mse = [(r["step"], r["train_action_mse_error"]) for r in rows
+           if r.get("train_action_mse_error") is not None]   # None: a pretraining run samples no actions
     if mse:
         axes[1].plot(*zip(*mse), "o-", ms=3, color="tab:green")
     axes[1].set_yscale("log")

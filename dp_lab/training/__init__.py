@@ -1,6 +1,7 @@
 """Training: the one loop (:mod:`.loop`), its optimiser and schedule (:mod:`.optim`), what a run folder
-may hold and how it resumes (:mod:`.runs`), bf16 on CPUs that have it (:mod:`.precision`), and the
-learning-curve snapshots (:mod:`.snapshots`).
+may hold and how it resumes (:mod:`.runs`), bf16 on CPUs that have it (:mod:`.precision`), the
+learning-curve snapshots (:mod:`.snapshots`), what a run reads (:mod:`.run_data`), a reflow student's
+teacher (:mod:`.teacher`) and privileged pretraining's encoders (:mod:`.privileged`).
 
 Owns: turning a replay buffer and a config into a checkpoint, resumably and nothing-lost.
 May import: policy, data, config, core, nets, safety, runtime.

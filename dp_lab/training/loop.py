@@ -10,7 +10,7 @@
         at the snapshot steps (train.snapshot_every, :mod:`.snapshots`): the EMA weights, for the curve
 
 :func:`train` checks the run folder and the dataset first (:mod:`.runs`); then the data
-(:func:`_load_data`), the model resumed where a checkpoint left it (:func:`_build`), and :func:`_loop`.
+(:mod:`.run_data`), the model resumed where a checkpoint left it (:func:`_build`), and :func:`_loop`.
 Under torchrun each process takes its share of every batch and DDP averages the gradients.
 """
 
@@ -23,13 +23,15 @@ from pathlib import Path
 
 import torch
 
-from ..data.dataset import episode_rows, fingerprint as buffer_fingerprint, images_in_memory, open_replay_buffer, split_ids
+from ..data.dataset import episode_rows, fingerprint as buffer_fingerprint
 from . import batches as batching
 from .measures import append_metrics, sampled_mse, validation_loss
 from .optim import make_lr_schedule, make_optimizer, seed_everything
 from .precision import autocast, choose_precision, grad_scaler, resolve_precision
+from .run_data import RunData, load_run_data, lowdim_read
 from .runs import RUN_ENTRIES, RUN_FILES, prepare_run, truncate_metrics
 from .snapshots import drop_snapshots_after, is_snapshot_step, save_snapshot
+from .privileged import check_encoders_file, start_from_encoders
 from .teacher import check_same_teacher, check_teacher_file, load_teacher, start_from_teacher
 
 __all__ = ["train"]
@@ -56,9 +58,11 @@ def train(cfg, dataset: str | os.PathLike, out_dir: str | os.PathLike, resume: b
     if cfg.train.batch_size % world:
         raise ValueError(f"TrainConfig.batch_size={cfg.train.batch_size} must be divisible by the {world} processes")
     dataset = Path(dataset)
-    check_dataset(dataset, (cfg.data.action_key, *cfg.obs.keys), task=cfg.data.task, robot=cfg.data.robot)
+    check_dataset(dataset, (cfg.data.action_key, *cfg.obs.keys, *cfg.privileged.targets), task=cfg.data.task,
+                  robot=cfg.data.robot)
     cache = cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
-    reads = [dataset, cache[0], *([check_teacher_file(cfg)] if cfg.teacher.checkpoint else [])]
+    reads = [dataset, cache[0], *([check_teacher_file(cfg)] if cfg.teacher.checkpoint else []),
+             *([check_encoders_file(cfg)] if cfg.privileged.encoders else [])]
     ckpt, fresh = prepare_run(out_dir, cfg, reads=reads, resume=resume, overwrite=overwrite, rank=rank,
                               dataset=dataset)
     if rank == 0:
@@ -90,45 +94,6 @@ def train(cfg, dataset: str | os.PathLike, out_dir: str | os.PathLike, resume: b
 
 
 @dataclass
-class _Data:
-    """What a run reads: the buffer, its train and held-out episodes, their windows, and the shapes."""
-    buf: object
-    train_ids: list
-    val_ids: list
-    act: str            # "action" (deltas) or "action_abs" (absolute goals); the policy calls it "action"
-    train_ds: object
-    val_ds: object
-    shapes: dict
-
-
-def _load_data(cfg, dataset: Path, progress: bool, log, rank: int, world: int) -> _Data:
-    from ..data.sampler import SequenceDataset, SequenceSampler
-
-    hc, tc = cfg.horizon, cfg.train
-    buf = open_replay_buffer(dataset, progress=progress and rank == 0)
-    train_ids, val_ids = split_ids(buf, cfg)
-    act = cfg.data.action_key
-    keys = [act, *cfg.obs.keys]
-    # every process on this machine (torchrun ranks, each with its DataLoader workers) holds its own copy
-    local_procs = int(os.environ.get("LOCAL_WORLD_SIZE", world))
-    images = images_in_memory(buf, cfg.obs.image_keys, cfg.data.image_cache_mib,
-                              copies=local_procs * (1 + cfg.data.num_workers),
-                              log=log if rank == 0 else (lambda *_: None))
-
-    def sampler(ids):
-        return SequenceSampler(buf, hc.horizon, hc.n_obs_steps, hc.n_action_steps, episode_ids=ids, keys=keys,
-                               obs_keys=list(cfg.obs.keys), in_memory=images)
-    train_ds = SequenceDataset(sampler(train_ids), action_key=act)
-    val_ds = SequenceDataset(sampler(val_ids), action_key=act) if val_ids else None
-    if len(train_ds) < tc.batch_size:
-        raise ValueError(f"dataset {buf.path}: {len(train_ds)} training windows, fewer than one batch of "
-                         f"{tc.batch_size}; lower TrainConfig.batch_size or add demos")
-    shapes = {"action": int(buf[act].shape[1]), **{k: int(buf[k].shape[1]) for k in cfg.obs.lowdim_keys},
-              **{k: list(buf[k].shape[1:]) for k in cfg.obs.image_keys}}
-    return _Data(buf, train_ids, val_ids, act, train_ds, val_ds, shapes)
-
-
-@dataclass
 class _Model:
     """The policy, its optimiser, schedule and EMA, and where a resumed run left off."""
     policy: object
@@ -140,25 +105,27 @@ class _Model:
     noise_state: object = None     # the resumed checkpoint's noise generator state
     torch_rng: object = None       # and global RNG state
     teacher: object = None         # the frozen policy a reflow student learns from (dp_lab.training.teacher)
+    encoders_sha256: str | None = None   # the file its pretrained image encoders came from (.privileged)
 
 
-def _build(cfg, data: _Data, device, ckpt: dict | None, ckpt_path: Path, fingerprint: str, other_data_ok: bool,
+def _build(cfg, data: RunData, device, ckpt: dict | None, ckpt_path: Path, fingerprint: str, other_data_ok: bool,
            log, rank: int) -> _Model:
     from ..core.ema import EMA
     from ..policy.diffusion_policy import DiffusionPolicy
 
     tc, act = cfg.train, data.act
     policy = DiffusionPolicy(cfg, data.shapes)
-    rows = episode_rows(data.buf, (act,) + cfg.obs.lowdim_keys, data.train_ids)
+    rows = episode_rows(data.buf, (act,) + lowdim_read(cfg), data.train_ids)
     policy.fit_normalizers({"action" if k == act else k: v for k, v in rows.items()})
     if data.val_ids:   # checked too, though not fitted on
-        episode_rows(data.buf, (act,) + cfg.obs.lowdim_keys, data.val_ids)
+        episode_rows(data.buf, (act,) + lowdim_read(cfg), data.val_ids)
     policy.to(device)
+    encoders = start_from_encoders(policy, cfg, ckpt)   # after the normalizers: a fresh run copies, a resumed one checks
     if (teacher := load_teacher(cfg, data.shapes, device)) and ckpt is None and cfg.teacher.init_from_teacher:
         start_from_teacher(policy, teacher)
     opt = make_optimizer(policy.optim_groups(tc.weight_decay), tc)
     m = _Model(policy, opt, make_lr_schedule(opt, tc.warmup_steps, tc.num_steps),
-               EMA(policy, power=tc.ema_power, max_value=tc.ema_max_decay), teacher=teacher)
+               EMA(policy, power=tc.ema_power, max_value=tc.ema_max_decay), teacher=teacher, encoders_sha256=encoders)
     if ckpt is None:
         return m
     was = ckpt.get("meta", {}).get("dataset_fingerprint")
@@ -185,7 +152,7 @@ def _train(cfg, dataset: Path, out_dir: Path, ckpt: dict | None, progress: bool,
     tc = cfg.train
     ckpt_path = out_dir / RUN_FILES[0]
     seed_everything(tc.seed + rank)
-    data = _load_data(cfg, dataset, progress, log, rank, world)
+    data = load_run_data(cfg, dataset, progress, log, rank, world)
     fingerprint = buffer_fingerprint(data.buf)
     m = _build(cfg, data, device, ckpt, ckpt_path, fingerprint, other_data_ok, log, rank)
     model = m.policy
@@ -202,7 +169,8 @@ def _train(cfg, dataset: Path, out_dir: Path, ckpt: dict | None, progress: bool,
         return {"dataset": str(Path(dataset)), "dataset_fingerprint": fingerprint, "train_seconds": m.elapsed,
                 "device": str(device), "world_size": world, "train_episodes": len(data.train_ids),
                 "val_episodes": len(data.val_ids), "precision": precision, "metrics": metrics,
-                "torch": str(torch.__version__), "teacher_sha256": getattr(m.teacher, "sha256", None)}
+                "torch": str(torch.__version__), "teacher_sha256": getattr(m.teacher, "sha256", None),
+                "encoders_sha256": m.encoders_sha256}
 
     def save(metrics, gen):
         if rank == 0:
@@ -223,7 +191,7 @@ def _train(cfg, dataset: Path, out_dir: Path, ckpt: dict | None, progress: bool,
             "world_size": world, "shapes": data.shapes, "precision": precision}
 
 
-def _loop(cfg, data: _Data, m: _Model, model, device, out_dir: Path, progress: bool, stop_at: int | None,
+def _loop(cfg, data: RunData, m: _Model, model, device, out_dir: Path, progress: bool, stop_at: int | None,
           rank: int, world: int, precision: str, fixed: dict, save, snapshot) -> dict:
     """The optimiser steps from ``m.step`` to ``stop_at`` (or the end); returns the last metrics row."""
     from tqdm.auto import tqdm

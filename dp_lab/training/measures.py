@@ -33,8 +33,11 @@ def validation_loss(policy, val_ds, tc, device) -> float | None:
 
 
 @torch.no_grad()
-def sampled_mse(ema, fixed: dict, tc, device) -> float:
-    """MSE of the EMA policy's sampled chunk against the demo's, on the fixed training batch."""
+def sampled_mse(ema, fixed: dict, tc, device) -> float | None:
+    """MSE of the EMA policy's sampled chunk against the demo's, on the fixed training batch (None for
+    a privileged pretraining run, which samples no actions)."""
+    if ema.model.targets:
+        return None
     g = torch.Generator(device=device).manual_seed(tc.seed)
     pred = ema.model.predict_action(fixed["obs"], generator=g)["action_pred"]
     return float(torch.nn.functional.mse_loss(pred, fixed["action"]).item())
