@@ -47,3 +47,28 @@ def test_ph_against_mh_at_equal_steps_reads_as_notebook_07_and_the_results_page_
         "| mh, seed 0 | 35 | 0/20 | 0/20 | 3/20 | 5/20 | 18.8 | 4/50 = 8% (3-19%) |",
         "| mh, seed 1 | 35 | 1/20 | 1/20 | 3/20 | 3/20 | 17.5 | 6/50 = 12% (6-24%) |",
         "ph 67/100 (57-75%), mh 10/100 (6-17%), apart: 57 points", "71 of the mh runs' 90 failures"))
+
+
+def test_square_ph_given_the_hour_reads_as_the_results_page_says():
+    """Issue 30: the ph recipe planned for 30,000 steps; its snapshot inside 60 minutes meets 0.90 on the
+    evaluation episodes, and the release failures of the short runs are gone from its later points."""
+    hour = ROOT / "data" / "studies" / "square_hour"
+    curve = read_curve(hour / "ph_seed0.json")
+    pts = {p["step"]: p for p in curve["points"]}
+    assert [pts[s]["successes"] for s in sorted(pts)] == [4, 16, 19, 20, 19, 20]
+    assert [pts[s]["failure_phases"]["release"] for s in sorted(pts)] == [5, 3, 1, 0, 0, 0]
+    assert curve["status"] == "plateaued" and curve["plateau"]["step"] == 15000
+    evals = {s: json.loads((hour / f"ph_seed0_step{s}_eval.json").read_text()) for s in (20000, 30000)}
+    for s, ev in evals.items():
+        assert ev["checkpoint"] == f"outputs/square_runs/ph_seed0_30k/snapshots/step_{s:08d}.pt"
+        assert (ev["episodes"], ev["seed_start"], ev["n_action_steps"]) == (50, 1_000_000, 4)
+    assert pts[20000]["train_seconds"] <= 3600 < pts[25000]["train_seconds"]          # inside the hour
+    assert (evals[20000]["successes"], evals[30000]["successes"]) == (47, 48)
+    assert evals[20000]["ci95"][0] > 0.8 and evals[20000]["success_rate"] >= 0.90         # the target
+    assert not apart(evals[20000], evals[30000])
+    mins = " / ".join(f"{pts[s]['train_seconds'] / 60:.1f}" for s in sorted(pts))
+    assert mins == "11.6 / 23.9 / 36.1 / 49.0 / 60.5 / 73.4"
+    says(ROOT / "docs" / "results.md", (
+        "step 20,000, after 49.0 minutes of training, solves **47/50 = 94% (84-98%)**",
+        "step 30,000 (73.4 minutes, past the hour) 48/50 = 96% (87-99%), within noise of it",
+        "| study episodes solved | 4/20 | 16/20 | 19/20 | 20/20 | 19/20 | 20/20 |"))
