@@ -449,17 +449,19 @@ def test_the_lift_image_cells_planned_for_2000_steps_read_as_the_results_page_sa
 def test_the_lift_image_cells_trained_to_4000_steps_are_all_within_noise_as_notebook_06_says():
     table = converged.grid_table(CURVES)
     rows = {(r["backbone"], r["action_space"]): r for r in table["cells"] if r["obs"] == "image"}
-    assert set(rows) == {("unet", "absolute"), ("transformer", "delta"), ("transformer", "absolute")}
+    assert set(rows) == {("unet", "delta"), ("unet", "absolute"), ("transformer", "delta"), ("transformer", "absolute")}
     assert all(r["task"] == "Lift" and r["seed"] == 0 for r in rows.values())
     pts = lambda r: [p["successes"] for p in json.loads((CURVES / f"{r['cell']}.json").read_text())["points"]]
-    long = {k: r for k, r in rows.items() if k != ("transformer", "absolute")}
+    long = {k: r for k, r in rows.items() if k in (("unet", "absolute"), ("transformer", "delta"))}
     assert all(r["last_step"] == 4000 and r["machine"].startswith("AMD AVX512,") for r in long.values())
     assert pts(rows["transformer", "delta"]) == [1, 5, 5, 7, 14, 20]
     assert pts(rows["unet", "absolute"]) == [0, 0, 1, 1, 19, 20]
+    assert pts(rows["unet", "delta"]) == [0, 0, 4, 16, 20]                       # its own curve, run last
+    assert rows["unet", "delta"]["last_step"] == 2000 and rows["unet", "delta"]["train_precision"] == "bf16"
     assert {k: (r["successes"], r["picked_step"]) for k, r in rows.items()} == {
-        ("unet", "absolute"): (50, 4000), ("transformer", "delta"): (46, 4000), ("transformer", "absolute"): (49, 2000)}
-    shipped = json.loads((ROOT / "data" / "checkpoints" / "lift_image.json").read_text())
-    cells = [*rows.values(), {"ci95": shipped["eval"]["ci95"]}]   # the delta U-Net: the shipped lift_image, 49/50
+        ("unet", "delta"): (49, 2000), ("unet", "absolute"): (50, 4000), ("transformer", "delta"): (46, 4000),
+        ("transformer", "absolute"): (49, 2000)}
+    cells = list(rows.values())
     for a in cells:                                                # "all four within noise of one another"
         assert not any(apart(a, b) for b in cells)
     minutes = {k: round(json.loads((CURVES / f"{r['cell']}.json").read_text())["points"][-1]["train_seconds"] / 60, 1)
@@ -472,8 +474,15 @@ def test_the_lift_image_cells_trained_to_4000_steps_are_all_within_noise_as_note
         "**all four within noise of one another**", "lifts **46/50** (81–97%) at 4,000",
         "1, 5, 5, 7, 14 and 20 of 20 from 125 to 4,000 steps", "lifts **50/50** (93–100%) at 4,000",
         "read 14/20 and 19/20, within noise of the shorter runs' 11/20 and 20/20 there", "17.5 and 19 minutes",
-        "they lift 46/50 and 50/50, all four image cells within noise of one another"))
+        "they lift 46/50 and 50/50, all four image cells within noise of one another",
+        "the delta U-Net 49/50 (90–100%) at its 2,000: its curve reads 0, 0, 4, 16 and 20 of 20, already 16/20 at 1,000 steps, where the absolute U-Net reads 1/20"))
+    at1000 = {k: {"ci95": wilson_interval(p["successes"], 20)} for k, r in rows.items()
+              for p in json.loads((CURVES / f"{r['cell']}.json").read_text())["points"] if p["step"] == 1000}
+    assert apart(at1000["unet", "delta"], at1000["unet", "absolute"]) and apart(at1000["unet", "delta"], at1000["transformer", "delta"])
+    assert not apart(at1000["unet", "delta"], at1000["transformer", "absolute"])
     says(ROOT / "docs" / "results.md", (
         "| U-Net absolute | 0/20 | 0/20 | 1/20 | 1/20 | 19/20 | 20/20 (84-100%) | 19.0 | 50/50 = 100% (93-100%), step 4,000 |",
         "| DP-T delta | 1/20 | 5/20 | 5/20 | 7/20 | 14/20 | 20/20 (84-100%) | 17.5 | 46/50 = 92% (81-97%), step 4,000 |",
+        "| U-Net delta (2,000 steps, its own curve; the shipped `lift_image`'s recipe and seed) | 0/20 | 0/20 | 4/20 | 16/20 | 20/20 (84-100%) | - | 11.3 | 49/50 = 98% (90-100%), step 2,000 |",
+        "where the absolute U-Net reads 1/20 and the delta DP-T 7/20 (both apart from it) and the absolute DP-T 17/20 (within noise)",
         "**All four within noise of one another**", "1.73-1.75x fp32"))

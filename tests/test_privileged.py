@@ -82,11 +82,12 @@ def test_eval_refuses_a_pretraining_run_before_any_episode(pretrained, monkeypat
         ev.evaluate_checkpoint(pretrained, episodes=1)
 
 
-def test_a_pretraining_run_resumes_exactly_and_trains_only_its_encoders_and_head(sample_zarr, pretrained, tmp_path):
-    sets = (f"privileged.targets={TARGETS}",)
+def test_a_pretraining_run_resumes_exactly_and_trains_only_its_encoders_and_head(sample_zarr, tmp_path):
+    sets = (f"privileged.targets={TARGETS}", "train.precision=fp32")   # one precision for both, whatever auto measures
+    train(camera(6, *sets), sample_zarr, tmp_path / "full", progress=False)
     train(camera(6, *sets), sample_zarr, tmp_path / "part", progress=False, stop_at=3)
     train(camera(6, *sets), sample_zarr, tmp_path / "part", progress=False)
-    full, part = load_checkpoint(pretrained), load_checkpoint(tmp_path / "part" / "checkpoint.pt")
+    full, part = load_checkpoint(tmp_path / "full" / "checkpoint.pt"), load_checkpoint(tmp_path / "part" / "checkpoint.pt")
     for key in ("model", "ema"):
         flat = full[key] if key == "model" else full[key]["model"]
         for k, v in flat.items():
@@ -118,7 +119,7 @@ def test_a_frozen_policy_keeps_the_pretrained_encoders_and_a_fine_tuned_one_move
 
 def test_a_policy_on_pretrained_encoders_resumes_exactly_and_refuses_another_file(sample_zarr, pretrained, tmp_path):
     import shutil
-    sets = (f"privileged.encoders={pretrained}", "privileged.freeze=true")
+    sets = (f"privileged.encoders={pretrained}", "privileged.freeze=true", "train.precision=fp32")
     train(camera(6, *sets), sample_zarr, tmp_path / "full", progress=False)
     train(camera(6, *sets), sample_zarr, tmp_path / "part", progress=False, stop_at=3)
     train(camera(6, *sets), sample_zarr, tmp_path / "part", progress=False)

@@ -57,7 +57,7 @@ def test_square_ph_given_the_hour_reads_as_the_results_page_says():
     pts = {p["step"]: p for p in curve["points"]}
     assert [pts[s]["successes"] for s in sorted(pts)] == [4, 16, 19, 20, 19, 20]
     assert [pts[s]["failure_phases"]["release"] for s in sorted(pts)] == [5, 3, 1, 0, 0, 0]
-    assert curve["status"] == "plateaued" and curve["plateau"]["step"] == 15000
+    assert curve["status"] == "plateaued" and curve["plateau"]["step"] == 20000
     evals = {s: json.loads((hour / f"ph_seed0_step{s}_eval.json").read_text()) for s in (20000, 30000)}
     for s, ev in evals.items():
         assert ev["checkpoint"] == f"outputs/square_runs/ph_seed0_30k/snapshots/step_{s:08d}.pt"
