@@ -2,6 +2,7 @@
 policy starts from them (frozen or fine-tuned), and both stages resume and refuse what they cannot use."""
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -146,3 +147,42 @@ def test_a_policy_refuses_encoders_it_cannot_use(sample_zarr, pretrained, tmp_pa
     with pytest.raises(ValueError, match="other sizes"):
         train(wider, sample_zarr, tmp_path / "b", progress=False)
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_the_first_lift_measurement_reads_as_the_results_page_says():
+    """Issue 30: pretrained encoders, frozen or fine-tuned, against the end-to-end delta U-Net image cell, on
+    the same buffer, seed and curve episodes; the minutes count the pretraining in."""
+    from claims import apart, says
+    from dp_lab.sim.evaluate import wilson_interval
+    from dp_lab.studies.curves import read_curve
+
+    root = Path(__file__).resolve().parents[1] / "data" / "studies"
+    rows = [json.loads(line) for line in (root / "privileged" / "encoders_metrics.jsonl").read_text().splitlines()]
+    pre = rows[-1]["seconds"] / 60
+    assert rows[-1]["step"] == 1000 and round(pre, 1) == 3.7
+    assert round(rows[0]["val_loss"], 3) == 0.127 and round(rows[-1]["val_loss"], 3) == 0.081
+    curves = {"end": read_curve(root / "curves" / "Lift_image_unet_delta_seed0.json"),
+              "frozen": read_curve(root / "privileged" / "frozen.json"),
+              "finetuned": read_curve(root / "privileged" / "finetuned.json")}
+    offset = {"end": 0.0, "frozen": pre, "finetuned": pre}
+    got = {k: [(p["successes"], round(p["train_seconds"] / 60 + offset[k], 1)) for p in c["points"]] for k, c in curves.items()}
+    assert got == {"end": [(0, 0.6), (0, 1.4), (4, 2.9), (16, 5.7), (20, 11.3)],
+                   "frozen": [(0, 4.1), (0, 4.5), (7, 5.1), (16, 6.5), (20, 9.0)],
+                   "finetuned": [(0, 4.5), (0, 5.1), (2, 6.6), (13, 9.6), (18, 15.0)]}
+    for i in range(5):   # step for step, within noise at every point
+        cis = [{"ci95": wilson_interval(got[k][i][0], 20)} for k in got]
+        assert not any(apart(a, b) for a in cis for b in cis)
+    evals = {"end": json.loads((root / "curves" / "Lift_image_unet_delta_seed0_eval.json").read_text()),
+             "frozen": json.loads((root / "privileged" / "frozen_eval.json").read_text()),
+             "finetuned": json.loads((root / "privileged" / "finetuned_eval.json").read_text())}
+    assert {k: (e["successes"], e["episodes"], e["seed_start"]) for k, e in evals.items()} == {
+        "end": (49, 50, 1_000_000), "frozen": (48, 50, 1_000_000), "finetuned": (47, 50, 1_000_000)}
+    assert not any(apart(a, b) for a in evals.values() for b in evals.values())
+    assert evals["frozen"]["checkpoint"] == "outputs/priv/frozen/snapshots/step_00002000.pt"
+    assert evals["finetuned"]["checkpoint"] == "outputs/priv/finetuned/snapshots/step_00002000.pt"
+    assert all(e["config"] == "lift_image" and e["train_precision"] == "bf16" for e in evals.values())
+    says(root.parents[1] / "docs" / "results.md", (
+        "| pretrained encoders, frozen | 0/20 (4.1) | 0/20 (4.5) | 7/20 (5.1) | 16/20 (6.5) | 20/20 (9.0) | 48/50 = 96% (87-99%) |",
+        "| pretrained encoders, fine-tuned | 0/20 (4.5) | 0/20 (5.1) | 2/20 (6.6) | 13/20 (9.6) | 18/20 (15.0) | 47/50 = 94% (84-98%) |",
+        "2,000 policy steps in 5.3 minutes against the end-to-end 11.3",
+        "**Success: within noise everywhere.**"))
