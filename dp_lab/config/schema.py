@@ -359,6 +359,16 @@ class Config:
         bad = [k for k in pc.targets if k in self.obs.image_keys or k in ACTION_SPACES.values()]
         require(not bad, "PrivilegedConfig.targets", f"{bad} are not low-dim state keys (images or actions)")
 
+    @property
+    def lowdim_read(self) -> tuple[str, ...]:
+        """The low-dim keys a run reads and normalises: the observations' and a pretraining run's targets, once each."""
+        return tuple(dict.fromkeys(self.obs.lowdim_keys + self.privileged.targets))
+
+    @property
+    def keys_read(self) -> tuple[str, ...]:
+        """Every observation key a run reads from its buffer: ``obs.keys`` and a pretraining run's targets."""
+        return tuple(dict.fromkeys(self.obs.keys + self.privileged.targets))
+
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict of str/int/float/bool/list, safe for ``torch.load(weights_only=True)``."""
         def plain(v):

@@ -48,7 +48,7 @@ class DiffusionPolicy(nn.Module):
         self.obs_keys = cfg.obs.keys
         self.action_dim = int(self.shapes["action"])
         self.normalizers = nn.ModuleDict({k: MinMaxNormalizer(int(self.shapes[k]))
-                                          for k in dict.fromkeys(("action",) + cfg.obs.lowdim_keys + self.targets)})
+                                          for k in ("action",) + cfg.lowdim_read})
         self.image_encoders = nn.ModuleDict({
             k: ImageEncoder(cfg.obs.crop_size, cfg.obs.image_channels, cfg.obs.num_keypoints,
                             cfg.obs.image_feature_dim) for k in cfg.obs.image_keys})

@@ -28,7 +28,7 @@ from . import batches as batching
 from .measures import append_metrics, sampled_mse, validation_loss
 from .optim import make_lr_schedule, make_optimizer, seed_everything
 from .precision import autocast, choose_precision, grad_scaler, resolve_precision
-from .run_data import RunData, load_run_data, lowdim_read
+from .run_data import RunData, load_run_data
 from .runs import RUN_ENTRIES, RUN_FILES, prepare_run, truncate_metrics
 from .snapshots import drop_snapshots_after, is_snapshot_step, save_snapshot
 from .privileged import check_encoders_file, start_from_encoders
@@ -58,8 +58,7 @@ def train(cfg, dataset: str | os.PathLike, out_dir: str | os.PathLike, resume: b
     if cfg.train.batch_size % world:
         raise ValueError(f"TrainConfig.batch_size={cfg.train.batch_size} must be divisible by the {world} processes")
     dataset = Path(dataset)
-    check_dataset(dataset, (cfg.data.action_key, *cfg.obs.keys, *cfg.privileged.targets), task=cfg.data.task,
-                  robot=cfg.data.robot)
+    check_dataset(dataset, (cfg.data.action_key, *cfg.keys_read), task=cfg.data.task, robot=cfg.data.robot)
     cache = cache_plan(dataset) if dataset.suffix in (".hdf5", ".h5") else (None, None)
     reads = [dataset, cache[0], *([check_teacher_file(cfg)] if cfg.teacher.checkpoint else []),
              *([check_encoders_file(cfg)] if cfg.privileged.encoders else [])]
@@ -115,10 +114,10 @@ def _build(cfg, data: RunData, device, ckpt: dict | None, ckpt_path: Path, finge
 
     tc, act = cfg.train, data.act
     policy = DiffusionPolicy(cfg, data.shapes)
-    rows = episode_rows(data.buf, (act,) + lowdim_read(cfg), data.train_ids)
+    rows = episode_rows(data.buf, (act,) + cfg.lowdim_read, data.train_ids)
     policy.fit_normalizers({"action" if k == act else k: v for k, v in rows.items()})
     if data.val_ids:   # checked too, though not fitted on
-        episode_rows(data.buf, (act,) + lowdim_read(cfg), data.val_ids)
+        episode_rows(data.buf, (act,) + cfg.lowdim_read, data.val_ids)
     policy.to(device)
     encoders = start_from_encoders(policy, cfg, ckpt)   # after the normalizers: a fresh run copies, a resumed one checks
     if (teacher := load_teacher(cfg, data.shapes, device)) and ckpt is None and cfg.teacher.init_from_teacher:

@@ -12,12 +12,7 @@ from pathlib import Path
 from ..data.dataset import images_in_memory, open_replay_buffer, split_ids
 from ..data.sampler import SequenceDataset, SequenceSampler
 
-__all__ = ["RunData", "load_run_data", "lowdim_read"]
-
-
-def lowdim_read(cfg) -> tuple[str, ...]:
-    """The low-dim keys a run normalises: its observations' and a pretraining run's targets, once each."""
-    return tuple(dict.fromkeys(cfg.obs.lowdim_keys + cfg.privileged.targets))
+__all__ = ["RunData", "load_run_data"]
 
 
 @dataclass
@@ -37,7 +32,7 @@ def load_run_data(cfg, dataset: Path, progress: bool, log, rank: int, world: int
     buf = open_replay_buffer(dataset, progress=progress and rank == 0)
     train_ids, val_ids = split_ids(buf, cfg)
     act = cfg.data.action_key
-    obs_keys = list(dict.fromkeys(cfg.obs.keys + cfg.privileged.targets))   # a pretraining run's targets too
+    obs_keys = list(cfg.keys_read)   # a pretraining run's targets too
     # every process on this machine (torchrun ranks, each with its DataLoader workers) holds its own copy
     local_procs = int(os.environ.get("LOCAL_WORLD_SIZE", world))
     images = images_in_memory(buf, cfg.obs.image_keys, cfg.data.image_cache_mib,
@@ -52,6 +47,6 @@ def load_run_data(cfg, dataset: Path, progress: bool, log, rank: int, world: int
     if len(train_ds) < tc.batch_size:
         raise ValueError(f"dataset {buf.path}: {len(train_ds)} training windows, fewer than one batch of "
                          f"{tc.batch_size}; lower TrainConfig.batch_size or add demos")
-    shapes = {"action": int(buf[act].shape[1]), **{k: int(buf[k].shape[1]) for k in lowdim_read(cfg)},
+    shapes = {"action": int(buf[act].shape[1]), **{k: int(buf[k].shape[1]) for k in cfg.lowdim_read},
               **{k: list(buf[k].shape[1:]) for k in cfg.obs.image_keys}}
     return RunData(buf, train_ids, val_ids, act, train_ds, val_ds, shapes)
