@@ -112,13 +112,15 @@ def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
 
     ph, mh = (json.loads((CKPTS / f"{n}.json").read_text()) for n in ("square_lowdim", "square_lowdim_mh"))
     assert ph["eval"]["seed_start"] == mh["eval"]["seed_start"]   # the same 50 episodes
-    assert (ph["eval"]["successes"], mh["eval"]["successes"]) == (38, 24)
+    assert (ph["eval"]["successes"], mh["eval"]["successes"]) == (47, 24)
     assert mh["eval"]["ci95"][1] < ph["eval"]["ci95"][0]           # "the two intervals do not overlap"
-    assert (mh["eval"]["failure_phases"]["grasp"], ph["eval"]["failure_phases"]["grasp"]) == (14, 2)
+    assert (mh["eval"]["failure_phases"]["grasp"], ph["eval"]["failure_phases"]["grasp"]) == (14, 1)
     assert all(e["steps"] == 400 for e in mh["eval_per_episode"] if not e["success"])
-    assert (round(mh["eval"]["mean_steps_success"]), round(ph["eval"]["mean_steps_success"])) == (262, 205)
+    assert (round(mh["eval"]["mean_steps_success"]), round(ph["eval"]["mean_steps_success"])) == (262, 187)
     pairs = Counter((a["success"], b["success"]) for a, b in zip(ph["eval_per_episode"], mh["eval_per_episode"]))
-    assert pairs == {(True, True): 19, (True, False): 19, (False, True): 5, (False, False): 7}
+    assert pairs == {(True, True): 22, (True, False): 25, (False, True): 2, (False, False): 1}
+    assert (ph["train"]["steps"], mh["train"]["steps"]) == (20000, 18000)   # "two recipes": 20,000 steps against 18,000
+    assert (round(ph["train"]["final_metrics"]["epoch"]), round(mh["train"]["final_metrics"]["epoch"])) == (136, 63)
     ops = mh["data"]["operators"]
     assert sorted(ops) == ["better", "okay", "worse"]
     assert sum(v["demos"] for v in ops.values()) == mh["data"]["demos"] == 300
@@ -202,20 +204,20 @@ def test_notebook_07_labels_the_image_policies_under_trained_with_their_epochs()
 
 
 def test_notebook_07_counts_the_grasp_failures_over_all_episodes_where_they_separate():
-    """'More episodes fail at the grasp': 14 of 50 against 2 of 50 separate; as shares of the failures
-    (14 of 26, 2 of 12) they would not, so the notebook states the episodes."""
+    """'More episodes fail at the grasp': 14 of 50 against 1 of 50 separate; as shares of the failures
+    (14 of 26, 1 of 3) they would not, so the notebook states the episodes."""
     from dp_lab.sim.evaluate import wilson_interval
 
     rec = {n: json.loads((CKPTS / f"{n}.json").read_text())["eval"] for n in ("square_lowdim", "square_lowdim_mh")}
     grasp = {n: r["failure_phases"]["grasp"] for n, r in rec.items()}
     fails = {n: r["episodes"] - r["successes"] for n, r in rec.items()}
-    assert (grasp, fails) == ({"square_lowdim": 2, "square_lowdim_mh": 14}, {"square_lowdim": 12, "square_lowdim_mh": 26})
-    ph, mh = wilson_interval(2, 50), wilson_interval(14, 50)
+    assert (grasp, fails) == ({"square_lowdim": 1, "square_lowdim_mh": 14}, {"square_lowdim": 3, "square_lowdim_mh": 26})
+    ph, mh = wilson_interval(1, 50), wilson_interval(14, 50)
     assert ph[1] < mh[0]                                                   # apart over the 50 episodes
-    assert wilson_interval(2, 12)[1] >= wilson_interval(14, 26)[0]         # and not as shares of the failures
+    assert wilson_interval(1, 3)[1] >= wilson_interval(14, 26)[0]          # and not as shares of the failures
     pct = lambda ci: "{:.0%}-{:.0%}".format(*ci).replace("%-", "-")
     nb = json.loads((CKPTS.parents[1] / "notebooks" / "07_benchmark.ipynb").read_text())
     text = " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
-    assert (f"14 of the mh policy's 50 episodes never held the nut ({pct(mh)}), against 2 of the ph policy's 50 "
+    assert (f"14 of the mh policy's 50 episodes never held the nut ({pct(mh)}), against 1 of the ph policy's 50 "
             f"({pct(ph)}), apart") in text
     assert "The failures move to the grasp" not in text

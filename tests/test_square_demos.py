@@ -13,8 +13,9 @@ RUNS = ROOT / "data" / "studies" / "square_demos"
 
 
 def test_ph_against_mh_at_equal_steps_reads_as_notebook_07_and_the_results_page_say():
-    shipped = json.loads((ROOT / "data" / "checkpoints" / "square_lowdim.json").read_text())
+    shipped = json.loads((RUNS / "ph_seed0_10k_record.json").read_text())   # square_lowdim as shipped until 2026-12-25
     assert shipped["train"]["steps"] == 10000 and shipped["config"] == "square_lowdim"   # ph seed 0: the same recipe
+    assert "--set" not in shipped["train_command"]                                      # the preset's 10,000 steps
     finals = {run: json.loads((RUNS / f"{run}_eval.json").read_text()) for run in ("ph_seed1", "mh_seed0", "mh_seed1")}
     for run, ev in finals.items():   # equal steps, the same episodes and T_a as the shipped policy
         assert ev["checkpoint"] == f"outputs/square_runs/{run}/snapshots/step_00010000.pt", ev["checkpoint"]
@@ -39,7 +40,7 @@ def test_ph_against_mh_at_equal_steps_reads_as_notebook_07_and_the_results_page_
     pct = lambda k, n: "({:.0%}–{:.0%})".format(*wilson_interval(k, n)).replace("%–", "–")
     says(ROOT / "notebooks" / "07_benchmark.ipynb", (
         f"**10/100** {pct(10, 100)} over the two mh seeds (4/50 and 6/50) against **67/100** {pct(67, 100)} over the "
-        "two ph seeds (38/50 shipped, 29/50 for seed 1), apart", "(71 of 90)", "35 epochs of it against 68 of the ph data",
+        "two ph seeds (38/50 first shipped, 29/50 for seed 1), apart", "(71 of 90)", "35 epochs of it against 68 of the ph data",
         "reached 24/50", "(0, 2, 6 and 12 of 20)", "mixed-quality demos cost about 57 points", "(one seed each), 28",
         "the mh-like demos give 10/100 against 67/100, apart, but that is 35 epochs against 68"))
     says(ROOT / "docs" / "results.md", (

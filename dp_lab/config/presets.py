@@ -56,14 +56,15 @@ PRESETS: dict[str, Config] = {
                         train=TrainConfig(batch_size=64, num_steps=5000, warmup_steps=100),
                         data=DataConfig(task="PickPlaceCan"), name="can_image"),
     # NutAssemblySquare (the paper's "Square") from low-dim obs (the nut's pose and the gripper): the
-    # same network; 10,000 steps (34 minutes measured on 2 cores, 5 of them shared with an evaluation),
-    # inside a 60-minute budget.
+    # same network; 10,000 steps (34 minutes measured on 2 cores, 5 of them shared with an evaluation):
+    # 38/50, still rising. The shipped square_lowdim is the step-20,000 snapshot (49 minutes, 47/50) of
+    # this recipe planned for 30,000 steps (--set train.num_steps=30000 train.snapshot_every=5000): its record.
     "square_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                             train=TrainConfig(num_steps=10000), data=DataConfig(task="NutAssemblySquare"),
                             name="square_lowdim"),
     # NutAssemblySquare from the two cameras plus proprioception: the can_image recipe, and 7,000 steps,
     # about 40 minutes at the slowest rate measured on Can (0.33 s a step), inside the 60-minute budget.
-    # The machine ran faster: 27.7 minutes, and 16% on the evaluation seeds (the low-dim policy: 76%).
+    # The machine ran faster: 27.7 minutes, and 16% on the evaluation seeds (the 10,000-step low-dim policy: 76%).
     "square_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                            horizon=HorizonConfig(n_action_steps=4),
                            obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),

@@ -160,7 +160,7 @@ register(   # 07_benchmark
              wrong=(1.0,)),
     Exercise("07.2", "successes of the shipped Can policy at T_a = 8 on the 10 study episodes from seed 2,000,000", 8, 10,
              wrong=(5,)),                     # re-planning half as often halves success (measured 9; T_a = 4: 10)
-    Exercise("07.3", "share of the shipped Square record's failed episodes that stopped at release", 45, 55, "%",
+    Exercise("07.3", "share of the 10,000-step Square policy's failed episodes that stopped at release", 45, 55, "%",
              wrong=(17, 100)),                # most fail at the grasp / all at the end (the record: 6 of 12)
     Exercise("07.4", "successes of the shipped mh Square policy that needed over 400 steps, 20 study episodes, "
                      "max_steps=600", 1, 4,
