@@ -71,6 +71,12 @@ def test_a_pretraining_run_learns_the_state_from_the_cameras_alone(sample_zarr, 
     torch.testing.assert_close(policy.state_loss(changed), expected)
     with pytest.raises(ValueError, match="not a policy"):
         policy.predict_action(obs)
+    # predict_state: the same head's reading, each target in the simulator's units
+    read = policy.predict_state(obs)
+    assert list(read) == ["object", "robot0_gripper_qpos"] and read["object"].shape == (3, 2, 10)
+    head = policy.state_head(feats)
+    torch.testing.assert_close(read["robot0_gripper_qpos"], policy.normalizers["robot0_gripper_qpos"].unnormalize(head[..., 10:]))
+    torch.testing.assert_close(policy.normalizers["object"].normalize(read["object"]), head[..., :10], atol=1e-5, rtol=1e-4)
 
 
 def test_eval_refuses_a_pretraining_run_before_any_episode(pretrained, monkeypatch):
@@ -116,6 +122,8 @@ def test_a_frozen_policy_keeps_the_pretrained_encoders_and_a_fine_tuned_one_move
         got = encoder_state(load_policy(out / "checkpoint.pt"))
         same = all(torch.equal(got[k], source[k]) for k in source)
         assert same is freeze, f"freeze={freeze}: the encoders {'moved' if freeze else 'never moved'}"
+    with pytest.raises(ValueError, match="needs a privileged pretraining run"):   # a policy left the head behind
+        load_policy(out / "checkpoint.pt").predict_state({})
 
 
 def test_a_policy_on_pretrained_encoders_resumes_exactly_and_refuses_another_file(sample_zarr, pretrained, tmp_path):
@@ -186,3 +194,10 @@ def test_the_first_lift_measurement_reads_as_the_results_page_says():
         "| pretrained encoders, fine-tuned | 0/20 (4.5) | 0/20 (5.1) | 2/20 (6.6) | 13/20 (9.6) | 18/20 (15.0) | 47/50 = 94% (84-98%) |",
         "2,000 policy steps in 5.3 minutes against the end-to-end 11.3",
         "**Success: within noise everywhere.**"))
+    frozen_steps = [p for p in curves["frozen"]["points"] if p["step"] == 2000][0]["train_seconds"] / 60
+    assert (round(frozen_steps, 1), round(curves["end"]["points"][-1]["train_seconds"] / 60, 1)) == (5.3, 11.3)
+    square_image = json.loads((root.parent / "checkpoints" / "square_image.json").read_text())["eval"]
+    says(root.parents[1] / "notebooks" / "07_benchmark.ipynb", (
+        "On Lift the three recipes are **within noise** at every point and at their picks (48/50 frozen, 47/50 fine-tuned, "
+        "49/50 end to end)", "2,000 policy steps took 5.3 minutes against 11.3",
+        "reached 20/20 of the study episodes in 9.0 minutes", f"Square from the cameras ({square_image['success_rate']:.0%} end to end)"))

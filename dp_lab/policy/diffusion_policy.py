@@ -134,15 +134,32 @@ class DiffusionPolicy(nn.Module):
         return self.diffusion.compute_loss(self.normalizers["action"].normalize(action), cond, noise=noise,
                                            generator=generator)
 
-    def state_loss(self, obs: dict, generator: torch.Generator | None = None) -> torch.Tensor:
-        """A pretraining run's loss: the MSE of the normalised targets at every observed step, predicted
-        from the camera images alone (no low-dim input)."""
+    def _read_state(self, obs: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """The state head on the camera images alone (no low-dim input): normalised targets (B, T_o, D)."""
         self._check_obs(obs)
         b, t = obs[self.obs_keys[0]].shape[:2]
         feats = [enc(obs[k].reshape(b * t, *obs[k].shape[2:]), generator=generator).reshape(b, t, -1)
                  for k, enc in self.image_encoders.items()]
+        return self.state_head(torch.cat(feats, dim=-1))
+
+    def state_loss(self, obs: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """A pretraining run's loss: the MSE of the normalised targets at every observed step."""
         want = torch.cat([self.normalizers[k].normalize(obs[k].float()) for k in self.targets], dim=-1)
-        return nn.functional.mse_loss(self.state_head(torch.cat(feats, dim=-1)), want)
+        return nn.functional.mse_loss(self._read_state(obs, generator), want)
+
+    @torch.no_grad()
+    def predict_state(self, obs: dict) -> dict[str, torch.Tensor]:
+        """A pretraining run's reading of the state from the cameras: {target: (B, T_o, d)}, in the
+        simulator's units. (A policy built on its encoders never calls this: its head stays behind.)"""
+        if not self.targets:
+            raise ValueError("predict_state needs a privileged pretraining run (privileged.targets); this is a policy")
+        device = next(self.parameters()).device
+        pred = self._read_state({k: torch.as_tensor(v).to(device) for k, v in obs.items()})
+        out, i = {}, 0
+        for k in self.targets:
+            d = int(self.shapes[k])
+            out[k], i = self.normalizers[k].unnormalize(pred[..., i:i + d]), i + d
+        return out
 
     forward = compute_loss  # DistributedDataParallel wraps forward()
 

@@ -31,7 +31,7 @@ from pathlib import Path
 from .. import safety
 from ..training.snapshots import list_snapshots
 
-__all__ = ["learning_curve", "summarise", "read_curve", "at_minutes", "plot_learning_curves", "LEVELS"]
+__all__ = ["learning_curve", "summarise", "read_curve", "at_minutes", "shifted", "plot_learning_curves", "LEVELS"]
 
 LEVELS = (0.5, 0.8, 0.9)   # the success rates first_reaching reports
 
@@ -159,6 +159,12 @@ def learning_curve(run: str | os.PathLike, episodes: int = 20, seed: int | None 
         safety.save_figure(png_out, fig, dpi=110, bbox_inches="tight")
         plt.close(fig)
     return res
+
+
+def shifted(curve: dict, seconds: float) -> dict:
+    """``curve`` with ``seconds`` added to every point's training time: a second stage's curve read
+    against the whole recipe's minutes (a policy on pretrained encoders, with the pretraining first)."""
+    return {**curve, "points": [{**p, "train_seconds": p["train_seconds"] + seconds} for p in curve["points"]]}
 
 
 def plot_learning_curves(curves: dict[str, dict], axes=None):
