@@ -73,3 +73,14 @@ def test_square_ph_given_the_hour_reads_as_the_results_page_says():
         "step 20,000, after 49.0 minutes of training, solves **47/50 = 94% (84-98%)**",
         "step 30,000 (73.4 minutes, past the hour) 48/50 = 96% (87-99%), within noise of it",
         "| study episodes solved | 4/20 | 16/20 | 19/20 | 20/20 | 19/20 | 20/20 |"))
+    shipped = json.loads((ROOT / "data" / "checkpoints" / "square_lowdim.json").read_text())   # the step-20,000 snapshot
+    assert shipped["curve"] == {"json": "data/studies/square_hour/ph_seed0.json", "picked_step": 20000,
+                                "status": "plateaued", "last_step": 30000}
+    assert shipped["eval"]["successes"] == evals[20000]["successes"] and shipped["eval"]["seed_start"] == 1_000_000
+    first = json.loads((RUNS / "ph_seed0_10k_record.json").read_text())
+    fails5k = pts[5000]["episodes"] - pts[5000]["successes"]
+    assert (fails5k, pts[5000]["failure_phases"]["release"], first["eval"]["successes"]) == (16, 5, 38)
+    says(ROOT / "notebooks" / "07_benchmark.ipynb", (
+        "The curve rises to 19 of 20 by step 15,000 and has levelled off from step 20,000 (20/20 at 49 minutes)",
+        "47/50 = 94% (84-98%) on the evaluation episodes. Step 30,000, past the hour, scored 48/50", "ended mid-rise: 38/50",
+        "5 of 16 failures at step 5,000 end there, none from step 20,000 on"))
