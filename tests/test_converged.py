@@ -486,3 +486,31 @@ def test_the_lift_image_cells_trained_to_4000_steps_are_all_within_noise_as_note
         "| U-Net delta (2,000 steps, its own curve; the shipped `lift_image`'s recipe and seed) | 0/20 | 0/20 | 4/20 | 16/20 | 20/20 (84-100%) | - | 11.3 | 49/50 = 98% (90-100%), step 2,000 |",
         "where the absolute U-Net reads 1/20 and the delta DP-T 7/20 (both apart from it) and the absolute DP-T 17/20 (within noise)",
         "**All four within noise of one another**", "1.73-1.75x fp32"))
+
+
+def test_the_delta_transformer_trained_to_8000_steps_levels_off_from_4000_as_notebook_06_says():
+    """Seed 0 of the Stack delta transformer again, planned for 8,000 steps: its curve plateaus from the step
+    where the three 4,000-step runs stopped; it is not a grid cell (the grid keeps the 4,000-step seeds)."""
+    from dp_lab.studies.curves import read_curve
+
+    curve = read_curve(CURVES / "Stack_transformer_delta_seed0_8000steps.json")
+    ev = json.loads((CURVES / "Stack_transformer_delta_seed0_8000steps_eval.json").read_text())
+    pts = curve["points"]
+    assert [p["step"] for p in pts] == [125, 250, 500, 1000, 2000, 4000, 8000]
+    assert [p["successes"] for p in pts] == [0, 0, 0, 3, 11, 20, 19]
+    assert (curve["status"], curve["plateau"]["step"], curve["last_step"]) == ("plateaued", 4000, 8000)
+    assert [round(p["train_seconds"] / 60, 1) for p in pts] == [0.8, 1.7, 4.1, 8.8, 15.0, 26.8, 53.0]
+    assert ev["checkpoint"] == "outputs/curves8k/Stack_transformer_delta_seed0/snapshots/step_00004000.pt"
+    assert (ev["successes"], ev["episodes"], ev["seed_start"], ev["failure_phases"]["grasp"]) == (45, 50, 1_000_000, 5)
+    held = json.loads((CURVES / "Stack_transformer_delta_seed0_eval.json").read_text())   # the 4,000-step run, seed 0
+    assert held["successes"] == 46 and not apart(ev, held)
+    four_k = [p["successes"] for p in read_curve(CURVES / "Stack_transformer_delta_seed0.json")["points"]]
+    assert four_k == [0, 0, 0, 3, 10, 20]
+    names = [c["cell"] for c in converged.grid_table(CURVES)["cells"]]
+    assert "Stack_transformer_delta_seed0" in names and not any(n.endswith("8000steps") for n in names)
+    says(ROOT / "notebooks" / "06_design_choices.ipynb", (
+        "0, 0, 0, 3, 11, 20 and 19 of 20 at 125 to 8,000 steps, plateaued from step 4,000",
+        "its pick stacks 45/50 (79–96%) of the evaluation episodes, within noise"))
+    says(ROOT / "docs" / "results.md", (
+        "| study episodes (95% CI) | 0/20 (0-16%) | 0/20 (0-16%) | 0/20 (0-16%) | 3/20 (5-36%) | 11/20 (34-74%) | 20/20 (84-100%) | 19/20 (76-99%) |",
+        "stacks **45/50 = 90% (79-96%)** of the evaluation episodes, its 5 failures all at the grasp"))
