@@ -117,6 +117,12 @@ def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
     assert (mh["eval"]["failure_phases"]["grasp"], ph["eval"]["failure_phases"]["grasp"]) == (14, 1)
     assert all(e["steps"] == 400 for e in mh["eval_per_episode"] if not e["success"])
     assert (round(mh["eval"]["mean_steps_success"]), round(ph["eval"]["mean_steps_success"])) == (262, 187)
+    import statistics
+    def mean_ci(rec):   # "slower, like its teachers": the steps of the successes, a normal 95% interval of their mean
+        x = [e["steps"] for e in rec["eval_per_episode"] if e["success"]]
+        half = 1.96 * statistics.stdev(x) / len(x) ** 0.5
+        return statistics.mean(x) - half, statistics.mean(x) + half
+    assert mean_ci(ph)[1] < mean_ci(mh)[0]                        # apart (about 178-196 against 243-282)
     pairs = Counter((a["success"], b["success"]) for a, b in zip(ph["eval_per_episode"], mh["eval_per_episode"]))
     assert pairs == {(True, True): 22, (True, False): 25, (False, True): 2, (False, False): 1}
     assert (ph["train"]["steps"], mh["train"]["steps"]) == (20000, 18000)   # "two recipes": 20,000 steps against 18,000
