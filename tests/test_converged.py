@@ -38,8 +38,9 @@ def test_a_cell_is_named_by_task_backbone_action_space_and_seed():
 def test_the_table_reads_every_held_cell_as_its_curve_and_evaluation_say():
     table = converged.grid_table(CURVES)
     names = {r["cell"] for r in table["cells"]}
-    held = {p.name[:-len("_eval.json")] for p in CURVES.glob("*_seed*_eval.json")}
+    held = {p.name[:-len("_eval.json")] for p in CURVES.glob("*_seed?_eval.json")}   # a cell's name ends in its seed
     assert names == held and len(names) >= 6 and "Lift_unet_absolute_1000steps" not in names
+    assert (CURVES / "Stack_transformer_delta_seed0_8000steps_eval.json").exists()      # held beside, not a cell
     for r in table["cells"]:
         ev = json.loads((CURVES / f"{r['cell']}_eval.json").read_text())
         curve = json.loads((CURVES / f"{r['cell']}.json").read_text())
@@ -510,7 +511,7 @@ def test_the_delta_transformer_trained_to_8000_steps_levels_off_from_4000_as_not
     assert "Stack_transformer_delta_seed0" in names and not any(n.endswith("8000steps") for n in names)
     says(ROOT / "notebooks" / "06_design_choices.ipynb", (
         "0, 0, 0, 3, 11, 20 and 19 of 20 at 125 to 8,000 steps, plateaued from step 4,000",
-        "its pick stacks 45/50 (79–96%) of the evaluation episodes, within noise"))
+        "that run's pick (step 4,000) stacks 45/50 (79–96%) of the evaluation episodes, within noise of the 4,000-step"))
     says(ROOT / "docs" / "results.md", (
         "| study episodes (95% CI) | 0/20 (0-16%) | 0/20 (0-16%) | 0/20 (0-16%) | 3/20 (5-36%) | 11/20 (34-74%) | 20/20 (84-100%) | 19/20 (76-99%) |",
         "stacks **45/50 = 90% (79-96%)** of the evaluation episodes, its 5 failures all at the grasp"))

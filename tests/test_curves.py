@@ -21,7 +21,8 @@ from dp_lab.training.loop import train
 def tiny(steps=6, every=2, spacing="log"):
     return replace(get_preset("lift_lowdim"), unet=UnetConfig(down_dims=(16, 32), diffusion_step_embed_dim=16),
                    train=TrainConfig(batch_size=16, num_steps=steps, warmup_steps=2, val_every=3, sample_every=3,
-                                     checkpoint_every=3, snapshot_every=every, snapshot_spacing=spacing))
+                                     checkpoint_every=3, snapshot_every=every, snapshot_spacing=spacing,
+                                     precision="fp32"))   # "auto" times bf16 at start-up: two runs on a busy machine can differ
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +130,18 @@ def test_the_summary_reads_best_plateau_and_first_steps_off_the_points():
     assert curves.summarise([point(100, 0)])["first_reaching"]["0.5"] is None
     with pytest.raises(ValueError, match="at least one point"):
         curves.summarise([])
+
+
+def test_a_shifted_curve_moves_its_points_and_its_summary_by_the_first_stage_s_seconds():
+    pts = [point(250, 2), point(500, 19), point(1000, 20), point(2000, 20)]
+    c = {"points": pts, **curves.summarise(pts), "settings": {"episodes": 20}}
+    moved = curves.shifted(c, 60.0)
+    assert [p["train_seconds"] for p in moved["points"]] == [p["train_seconds"] + 60.0 for p in pts]
+    assert [p["success_rate"] for p in moved["points"]] == [p["success_rate"] for p in pts]
+    assert moved["status"] == c["status"] == "plateaued" and moved["plateau"]["step"] == c["plateau"]["step"]
+    assert moved["plateau"]["train_seconds"] == c["plateau"]["train_seconds"] + 60.0   # the plot's plateau line moves too
+    assert moved["first_reaching"]["0.9"]["train_seconds"] == c["first_reaching"]["0.9"]["train_seconds"] + 60.0
+    assert moved["settings"] == c["settings"] and c["points"][0]["train_seconds"] == pts[0]["train_seconds"]
 
 
 def test_a_curve_read_at_a_budget_is_the_snapshot_a_run_stopped_then_would_have():

@@ -58,7 +58,8 @@ PRESETS: dict[str, Config] = {
     # NutAssemblySquare (the paper's "Square") from low-dim obs (the nut's pose and the gripper): the
     # same network; 10,000 steps (34 minutes measured on 2 cores, 5 of them shared with an evaluation):
     # 38/50, still rising. The shipped square_lowdim is the step-20,000 snapshot (49 minutes, 47/50) of
-    # this recipe planned for 30,000 steps (--set train.num_steps=30000 train.snapshot_every=5000): its record.
+    # this recipe planned for 30,000 steps (--set train.num_steps=30000 train.snapshot_every=5000
+    # train.precision=fp32): its record.
     "square_lowdim": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                             train=TrainConfig(num_steps=10000), data=DataConfig(task="NutAssemblySquare"),
                             name="square_lowdim"),

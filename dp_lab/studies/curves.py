@@ -164,7 +164,8 @@ def learning_curve(run: str | os.PathLike, episodes: int = 20, seed: int | None 
 def shifted(curve: dict, seconds: float) -> dict:
     """``curve`` with ``seconds`` added to every point's training time: a second stage's curve read
     against the whole recipe's minutes (a policy on pretrained encoders, with the pretraining first)."""
-    return {**curve, "points": [{**p, "train_seconds": p["train_seconds"] + seconds} for p in curve["points"]]}
+    points = [{**p, "train_seconds": p["train_seconds"] + seconds} for p in curve["points"]]
+    return {**curve, "points": points, **summarise(points)}   # the summary's minutes shifted with them
 
 
 def plot_learning_curves(curves: dict[str, dict], axes=None):
