@@ -182,3 +182,33 @@ def test_a_delta_policy_is_refused_by_an_absolute_env_and_absolute_training_by_d
     assert not (tmp_path / "run").exists()
     with pytest.raises(ValueError, match="DataConfig.action_space"):
         with_overrides(cfg, ["data.action_space=velocity"])
+
+
+def test_the_shipped_buffers_absolute_actions_read_as_the_results_page_says():
+    """Issue 29, "check the normalisation of the absolute position and of rotation 6D": the position spans
+    tens of centimetres (mapped onto [-1, 1]); rotation 6D passes through, its numbers in [-1, 1] by
+    construction, two of them spanning nearly all of it (the turn about the vertical)."""
+    import torch
+
+    from claims import says
+    from dp_lab.config import ABSOLUTE_ROT_DIMS
+    from dp_lab.core.normalize import MinMaxNormalizer
+    from dp_lab.data.replay_buffer import ReplayBuffer
+
+    root = Path(__file__).resolve().parents[1]
+    spans = {}
+    for task in ("lift", "stack"):
+        x = np.asarray(ReplayBuffer.open(root / "data" / f"{task}_lowdim" / "low_dim.zarr")["action_abs"][:])
+        assert x.shape[1] == 10 and np.abs(x[:, 3:9]).max() <= 1.0 + 1e-6
+        spans[task] = x.max(0) - x.min(0)
+        norm = MinMaxNormalizer.fit(x, identity_dims=ABSOLUTE_ROT_DIMS)
+        t = torch.as_tensor(x[:50])
+        torch.testing.assert_close(norm.normalize(t)[:, 3:9], t[:, 3:9])        # passes through
+        assert norm.normalize(t)[:, :3].abs().max() <= 1.0 + 1e-5                # the position onto [-1, 1]
+    cm = {t: " ".join(f"{100 * v:.1f}" for v in spans[t][:3]) for t in spans}
+    assert cm == {"lift": "19.2 15.6 22.0", "stack": "24.5 26.0 22.2"}
+    rot = {t: " ".join(f"{v:.2f}" for v in spans[t][3:9]) for t in spans}
+    assert rot == {"lift": "1.94 0.79 0.14 0.79 1.94 0.03", "stack": "2.00 1.17 0.20 1.17 2.00 0.08"}
+    says(root / "docs" / "results.md", (
+        "the three position numbers span 19.2, 15.6 and 22.0 cm on Lift and 24.5, 26.0 and 22.2 on Stack",
+        "spans 1.94, 0.79, 0.14, 0.79, 1.94 and 0.03 on Lift, 2.00, 1.17, 0.20, 1.17, 2.00 and 0.08 on Stack"))
