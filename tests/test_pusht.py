@@ -10,7 +10,7 @@ import pytest
 from dp_lab.sim.envs import make_env, reset_seeded
 from dp_lab.sim.tasks import TASKS, get_task
 from dp_lab.sim.tasks.pick import expert_rng
-from dp_lab.sim.tasks.pusht import GOAL_POSE, PushT, coverage_of, keypoints
+from dp_lab.sim.tasks.pusht import GOAL_POSE, PushT, coverage_of, keypoints, pusht_reward
 from dp_lab.sim.tasks.pusht_expert import corner_error
 from dp_lab.studies.pusht_sides import side_of, summarise_sides
 
@@ -64,6 +64,24 @@ def test_set_state_puts_the_T_exactly_where_asked_and_coverage_scores_it(env):
     for pose in ([276, 256, GOAL_POSE[2]], [250, 240, 0.6], [100, 400, 2.0]):   # the expert's reading from the pose alone
         env.set_state([100, 100, *pose])
         assert coverage_of(pose) == pytest.approx(env.coverage(), abs=1e-9)
+
+
+def test_pusht_reward_is_gym_pushts_own_reward_and_evaluations_record_its_best(env):
+    """The paper's and lerobot's Push-T score is gym-pusht's reward, min(coverage / 0.95, 1), at its best
+    in an episode: ours is read off gym-pusht's own step for the same coverage, and an evaluation's
+    mean_max_reward is the mean of the episodes' best reward."""
+    from dp_lab.sim.evaluate import evaluate
+
+    gym = env._env
+    for pose in ([276, 256, GOAL_POSE[2]], [250, 240, 0.6], [256, 256, GOAL_POSE[2]], [100, 400, 2.0]):
+        env.set_state([100, 100, *pose])
+        _, reward, _, _, info = gym.step(np.array([100.0, 100.0]))   # the agent stays clear: the T does not move
+        assert pusht_reward(info["coverage"]) == pytest.approx(reward, abs=1e-12)
+    assert pusht_reward(0.76) == pytest.approx(0.8) and pusht_reward(0.99) == 1.0
+
+    res = evaluate(_ToTheTarget(), task="PushT", n_episodes=2, seed_start=0, max_steps=4, env=env, progress=False)
+    best = [e["max_coverage"] for e in res["per_episode"]]
+    assert res["mean_max_reward"] == pytest.approx(np.mean([min(b / 0.95, 1) for b in best]))
 
 
 def test_a_step_moves_the_agent_towards_its_target_and_refuses_a_bad_action(env):
@@ -202,7 +220,9 @@ def test_notebook_09_says_what_its_json_holds():
     assert demo_sides_of_shipped() == {k: ds[k] for k in ("left", "right", "neither")}
     said = [f"**{e['successes']} of its {e['attempts']} attempts**", f"clockwise (\"left\") in {ds['left']}",
             f"counter-clockwise (\"right\") in {ds['right']}", f"**{ev['successes']}/50**",
-            f"**mean max coverage of {ev['mean_max_coverage']:.3f}**", f"left in {dp['left']['count']} and right in "
+            f"**mean max coverage of {ev['mean_max_coverage']:.3f}**",
+            f"that scale ours is **{np.mean([pusht_reward(p['max_coverage']) for p in ck['eval_per_episode']]):.3f}**",
+            f"left in {dp['left']['count']} and right in "
             f"{dp['right']['count']} of its {dp['rollouts']} rollouts, within noise of each other",
             f"straight at the T** in {rg['neither']['count']} of its {rg['rollouts']}",
             f"solves **{rg['success']['count']}**, against {dp['success']['count']}",
@@ -259,6 +279,36 @@ def test_notebook_09_says_what_its_json_holds():
               f"{last:,} steps of 64 windows is {last * 64 // 1000} thousand",
               f"2,000 steps of 256 (512 thousand), where its own curve still read {at[2000]['successes']}/20"])
     assert last * 64 < 2000 * 256 and at[2000]["successes"] == 0
+
+
+def test_the_results_page_measures_the_demos_last_stretch_from_the_shipped_buffer():
+    """docs/results.md's Push-T suspect, recomputed: the steps a demo spends after its T first covers 80%
+    (and 90%) of the target, the agent's travel there, and where the shipped policy's failures stop."""
+    from pathlib import Path
+
+    import zarr
+    from claims import says
+
+    root = Path(__file__).resolve().parents[1]
+    z = zarr.open(str(root / "data" / "pusht" / "pusht.zarr"), mode="r")
+    pose, agent, ends = z["data/block_pose"][:], z["data/agent_pos"][:], z["meta/episode_ends"][:]
+    after = {0.8: [], 0.9: []}
+    travel = []
+    for s, e in zip(np.r_[0, ends[:-1]], ends):
+        cov = np.array([coverage_of(p) for p in pose[s:e]])
+        for level in after:
+            after[level].append(e - s - (int(np.argmax(cov >= level)) if (cov >= level).any() else e - s))
+        a = agent[s + e - s - after[0.8][-1]:e]
+        travel.append(np.linalg.norm(np.diff(a, axis=0), axis=1).sum())
+    total = int(ends[-1])
+    ck = json.loads((root / "data" / "checkpoints" / "pusht_lowdim.json").read_text())
+    failed = [p["max_coverage"] for p in ck["eval_per_episode"] if not p["success"]]
+    says(root / "docs" / "results.md", [
+        f"the last {np.mean(after[0.8]):.1f} steps of a demo on average (median {np.median(after[0.8]):.1f}; "
+        f"{sum(after[0.8]) / total:.0%} of all steps)", f"and {np.mean(after[0.9]):.1f} ({sum(after[0.9]) / total:.0%}) after 90%",
+        f"the agent travels {np.mean(travel):.0f} px on average",
+        f"of the shipped policy's {len(failed)} failed evaluation episodes, {sum(0.8 <= c < 0.95 for c in failed)} reach",
+        f"(the highest {max(failed):.2f}), and {sum(c < 0.8 for c in failed)} stay below 0.80"])
 
 
 def demo_sides_of_shipped():

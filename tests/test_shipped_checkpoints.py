@@ -181,20 +181,64 @@ def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
 
 
 def test_the_image_records_back_what_notebook_07_says_of_the_cameras():
-    """Notebook 07, section 2, and the README: the image policies, against the low-dim ones on the same
-    episodes, inside the same budgets, with far fewer samples, and below the issue's targets."""
+    """Notebook 07, section 2, and the README: Can from the cameras given the hour holds its ground against
+    the state policy; Square from the cameras, trained 28 minutes on far fewer samples, does not."""
+    from claims import apart, says
+
     can, sq, can_low, sq_low = (json.loads((CKPTS / f"{n}.json").read_text())
                                 for n in ("can_image", "square_image", "can_lowdim", "square_lowdim"))
-    for image, low, budget_min, target in ((can, can_low, 30, 0.90), (sq, sq_low, 60, 0.75)):
+    for image, low in ((can, can_low), (sq, sq_low)):
         assert image["eval"]["seed_start"] == low["eval"]["seed_start"]       # the same 50 episodes
-        assert image["eval"]["success_rate"] < low["eval"]["success_rate"]  # "both tasks lose ground"
-        assert image["eval"]["success_rate"] < target                       # "below the course's targets"
-        assert image["train"]["wall_seconds"] <= budget_min * 60              # "the same budgets"
-        assert image["data"]["demos"] == low["data"]["demos"] == 200           # "the same demos"
+        assert image["train"]["wall_seconds"] <= 60 * 60                      # "at most an hour of training"
+        assert image["data"]["demos"] == low["data"]["demos"] == 200           # the same demos
+    assert not apart(can["eval"], can_low["eval"]) and apart(sq["eval"], sq_low["eval"])   # "holds its ground", "does not"
+    assert can["eval"]["success_rate"] >= 0.90 > can["eval"]["ci95"][0]       # "over its 0.90 target on the point estimate"
+    assert sq["eval"]["success_rate"] < 0.60                                   # Square image, below issue 30's target
+    assert (round(can["train"]["wall_seconds"] / 60), round(sq["train"]["wall_seconds"] / 60)) == (59, 28)
     cfg = torch.load(CKPTS / "can_image.pt", weights_only=True)["config"]
     low_cfg = torch.load(CKPTS / "can_lowdim.pt", weights_only=True)["config"]
     assert (cfg["train"]["batch_size"], low_cfg["train"]["batch_size"]) == (64, 256)
-    assert can["train"]["steps"] * 64 < can_low["train"]["steps"] * 256 / 5   # "far fewer samples"
+    assert (can["train"]["steps"], can_low["train"]["steps"]) == (11000, 9000)   # "11,000 steps of 64 ... 9,000 of 256"
+    assert can["eval"]["failure_phases"] == {"grasp": 1, "transport": 1, "place": 0, "release": 0}
+    says(ROOT / "notebooks" / "07_benchmark.ipynb", ["Can 96% (87-99%) against the state policy's 98% (90-100%), within noise",
+                                                     "Can 1 grasp, 1 transport; Square 19 grasp, 13 transport"])
+
+
+def test_can_from_the_cameras_is_picked_off_its_hour_curve_and_beats_its_first_policy_episode_by_episode():
+    """Notebook 07's Can image curve and results page: planned for 11,000 steps inside the hour, level from
+    8,000 (plateaued, not starved); the pick is the rule's (the best snapshot inside 60 minutes, ties to the
+    later); against the first image policy (5,000 steps, kept record) the intervals touch, the pairs differ."""
+    import math
+    from collections import Counter
+
+    from claims import apart, says
+    from dp_lab.studies.curves import read_curve
+
+    rec = json.loads((CKPTS / "can_image.json").read_text())
+    first = json.loads((ROOT / "data/studies/can_hour/can_image_5k_record.json").read_text())
+    curve = read_curve(ROOT / rec["curve"]["json"])
+    assert rec["curve"] == {"json": "data/studies/can_hour/image_seed0.json", "picked_step": 11000,
+                            "status": "plateaued", "last_step": 11000}
+    pts = curve["points"]
+    assert [p["successes"] for p in pts] == [5, 13, 17, 20, 20, 20] and all(p["episodes"] == 20 for p in pts)
+    assert curve["settings"]["seed"] == 2_000_000 and curve["settings"]["n_action_steps"] == 4
+    inside = [p for p in pts if p["train_seconds"] <= 3600]
+    assert max(inside, key=lambda p: (p["successes"], p["step"]))["step"] == rec["train"]["steps"] == 11000
+    assert curve["plateau"]["step"] == 8000 and round(curve["plateau"]["train_seconds"] / 60) == 43
+    assert round(rec["train"]["final_metrics"]["epoch"]) == 20 and round(first["train"]["final_metrics"]["epoch"]) == 9
+    assert (first["train"]["steps"], first["eval"]["successes"], rec["eval"]["successes"]) == (5000, 39, 48)
+    assert first["eval"]["ci95"][1] > rec["eval"]["ci95"][0] and not apart(first["eval"], rec["eval"])   # "just touch"
+    assert round(first["eval"]["ci95"][1] * 100) == round(rec["eval"]["ci95"][0] * 100) == 87
+    was = {e["seed"]: e["success"] for e in first["eval_per_episode"]}
+    pairs = Counter((was[e["seed"]], e["success"]) for e in rec["eval_per_episode"])
+    assert (pairs[(False, True)], pairs[(True, False)]) == (10, 1)
+    n = pairs[(False, True)] + pairs[(True, False)]
+    assert round(2 * sum(math.comb(n, k) for k in range(pairs[(True, False)] + 1)) / 2 ** n, 3) == 0.012
+    says(ROOT / "notebooks" / "07_benchmark.ipynb", [
+        "rises from 5/20 at 2,000 steps to 20/20 at 8,000 (43 minutes)",
+        "the new policy solves 10 that it did not and fails 1 that it solved",
+        "only just touch (87-99% against 65-87%)", "stopped after 5,000 steps (26 minutes, 9 epochs), had solved 78% (65-87%)"])
+    says(ROOT / "docs" / "results.md", ["**48/50 = 96% (87–99%)**", "p = 0.012", "| solved of 20 study episodes | 5 | 13 | 17 | 20 | 20 | 20 |"])
 
 
 def test_the_mh_image_record_backs_what_notebook_07_says_of_mixed_quality_demos_from_the_cameras():
@@ -246,10 +290,10 @@ def test_notebook_07_labels_the_image_policies_under_trained_with_their_epochs()
     steps = {n: json.loads((CKPTS / f"{n}.json").read_text())["train"]["steps"] for n in ("square_lowdim", "square_lowdim_mh")}
     nb = json.loads((CKPTS.parents[1] / "notebooks" / "07_benchmark.ipynb").read_text())
     text = " ".join(" ".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown").split())
-    for said in (f"**under-trained**: {ep['can_image']} epochs of Can's demos and {ep['square_image']} of Square's, "
-                 f"against the low-dim policies' {ep['can_lowdim']} and {ep['square_lowdim']}",
-                 f"**under-trained** ({ep['can_image']} and {ep['square_image']} epochs, against "
-                 f"{ep['can_lowdim']} and {ep['square_lowdim']} for the state policies)",
+    for said in (f"**under-trained**: {ep['square_image']} epochs of Square's demos, against the low-dim policy's "
+                 f"{ep['square_lowdim']}", f"Can's image policy saw {ep['can_image']} epochs of its demos",
+                 f"**under-trained** ({ep['square_image']} epochs, against {ep['square_lowdim']} for the state policy)",
+                 f"after 59 minutes of training ({ep['can_image']} epochs;",
                  f"{steps['square_lowdim_mh']:,} steps on 300 demos against {steps['square_lowdim']:,} on 200 "
                  f"({ep['square_lowdim_mh']} and {ep['square_lowdim']} epochs)"):
         assert said in text, said

@@ -39,7 +39,7 @@ def cpu_name() -> str:
     return f"{n}-core {platform.processor() or platform.machine()} CPU"
 EVAL_KEYS = ("success_rate", "successes", "episodes", "ci95", "seed_start", "mean_steps", "mean_steps_success",
              "mean_action_change", "sampler", "num_inference_steps", "n_action_steps", "episodes_per_minute",
-             "inference_ms", "failure_phases", "mean_max_coverage")
+             "inference_ms", "failure_phases", "mean_max_coverage", "mean_max_reward")
 
 
 def data_summary(demo_hdf5: Path) -> dict:

@@ -169,8 +169,11 @@ def _summary(task: str, episodes: list[dict], elapsed: float, plan_ms: list, n_p
                inference_ms=float(sum(plan_ms) / n_plans) if n_plans else 0.0,
                per_episode=episodes)
     spec = TASKS.get(task)
-    if spec is not None and spec.score is not None:   # Push-T: the paper's score, the mean of max coverage
-        out[f"mean_max_{spec.score_name}"] = float(np.mean([e[f"max_{spec.score_name}"] for e in episodes]))
+    if spec is not None and spec.score is not None:   # Push-T: the mean of max coverage
+        best = [e[f"max_{spec.score_name}"] for e in episodes]
+        out[f"mean_max_{spec.score_name}"] = float(np.mean(best))
+        if spec.reward_of_score is not None:            # and the paper's and lerobot's score, on gym-pusht's reward
+            out["mean_max_reward"] = float(np.mean([spec.reward_of_score(b) for b in best]))
     if spec is not None and spec.failure_phases:
         failed = [e["failure_phase"] for e in episodes if not e["success"]]
         out["failure_phases"] = {p: failed.count(p) for p in spec.phases[:-1]}

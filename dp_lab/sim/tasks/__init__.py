@@ -22,7 +22,7 @@ from typing import Callable, Mapping
 from ..phases import LIFT_PHASES, STACK_PHASES, PhaseTracker, lift_phase, stack_phase
 from .can import CAN_PHASES, CanExpert, can_phase
 from .lift import LiftExpert, MyCobotLiftExpert
-from .pusht import CAMERA as PUSHT_CAMERA, PUSHT_PHASES, make_pusht, pusht_phase
+from .pusht import CAMERA as PUSHT_CAMERA, PUSHT_PHASES, make_pusht, pusht_phase, pusht_reward
 from .pusht_expert import PushTExpert
 from .square import SQUARE_PHASES, SquareExpert, square_phase
 from .stack import StackExpert
@@ -49,6 +49,8 @@ class Task:
                                               # make_env(task) calls it, and collect records through the env itself
     score: Callable[[object], float] | None = None   # a graded outcome read after every step (env -> float);
     score_name: str = ""                      # evaluations record its maximum per episode as max_<score_name>
+    reward_of_score: Callable[[float], float] | None = None   # the benchmark's reward for a score (Push-T:
+                                              # gym-pusht's min(coverage / 0.95, 1)); evaluations add mean_max_reward
     control_freq: int = 20                    # actions a second
 
     def make_expert(self, robot: str | None = None, **kwargs):
@@ -82,7 +84,7 @@ TASKS: dict[str, Task] = {t.name: t for t in (
     # gym-pusht and lerobot evaluate it; scored by the T's coverage of its target
     Task("PushT", {None: PushTExpert}, pusht_phase, PUSHT_PHASES, max_steps=300, demo_max_steps=300,
          lowdim_keys=("agent_pos", "block_keypoints"), cameras=(PUSHT_CAMERA,), make_env=make_pusht,
-         score=lambda env: env.coverage(), score_name="coverage", control_freq=10),
+         score=lambda env: env.coverage(), score_name="coverage", reward_of_score=pusht_reward, control_freq=10),
 )}
 
 

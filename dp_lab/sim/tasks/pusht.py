@@ -3,8 +3,9 @@
 A blue disc (the agent, 15 px radius) pushes a grey T into the green target (256, 256, pi/4) on a
 512 x 512 px table. The action is where the agent should be: a target (x, y) in px that a PD
 controller drives it to, 10 times a second. Success, as in the paper and in gym-pusht, is the T
-covering more than 95% of the target's area; the coverage itself is recorded too (its maximum over
-an episode is the paper's score).
+covering more than 95% of the target's area; the coverage itself is recorded too. The paper's and
+lerobot's score is gym-pusht's reward at its best in an episode: the coverage over 0.95, capped at 1
+(:func:`pusht_reward`), so a T at 0.76 coverage scores 0.80 and every solved episode 1.
 
 :class:`PushT` wraps gym-pusht's ``PushTEnv`` with what dp_lab's rollouts ask of a robosuite env, so
 evaluation, parallel workers, videos and curves take it as they are (the task record in
@@ -29,7 +30,7 @@ import os
 import numpy as np
 
 __all__ = ["PushT", "make_pusht", "pusht_phase", "PUSHT_PHASES", "SUCCESS_COVERAGE", "GOAL_POSE", "T_CORNERS",
-           "rotation", "keypoints", "coverage_of", "CAMERA", "AGENT_RADIUS"]
+           "rotation", "keypoints", "coverage_of", "pusht_reward", "CAMERA", "AGENT_RADIUS"]
 
 SUCCESS_COVERAGE = 0.95                    # gym-pusht's success_threshold (coverage > it)
 GOAL_POSE = np.array([256.0, 256.0, np.pi / 4])
@@ -61,6 +62,12 @@ def coverage_of(pose) -> float:
         return Polygon(k[:4]).union(Polygon(k[4:]))
     goal = tee(GOAL_POSE)
     return float(goal.intersection(tee(pose)).area / goal.area)
+
+
+def pusht_reward(coverage: float) -> float:
+    """gym-pusht's reward for a coverage, ``min(coverage / 0.95, 1)``: its best in an episode is the score
+    the paper ("mean score") and lerobot ("avg_max_reward") report, on a scale above the raw coverage."""
+    return float(min(coverage / SUCCESS_COVERAGE, 1.0))
 
 
 def pusht_phase(env) -> str:
