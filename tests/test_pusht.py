@@ -79,8 +79,9 @@ def test_pusht_reward_is_gym_pushts_own_reward_and_evaluations_record_its_best(e
         assert pusht_reward(info["coverage"]) == pytest.approx(reward, abs=1e-12)
     assert pusht_reward(0.76) == pytest.approx(0.8) and pusht_reward(0.99) == 1.0
 
-    res = evaluate(_ToTheTarget(), task="PushT", n_episodes=2, seed_start=0, max_steps=4, env=env, progress=False)
+    res = evaluate(_ToTheTarget(), task="PushT", n_episodes=4, seed_start=0, max_steps=4, env=env, progress=False)
     best = [e["max_coverage"] for e in res["per_episode"]]
+    assert any(b > 0 for b in best)              # not trivially 0 = 0
     assert res["mean_max_reward"] == pytest.approx(np.mean([min(b / 0.95, 1) for b in best]))
 
 
@@ -256,7 +257,10 @@ def test_notebook_09_says_what_its_json_holds():
     assert statistics.mean(diff) - half < 0 < statistics.mean(diff) + half                # "within noise", paired
     says(nb, [f"solved {wide['successes']} of the 50 evaluation episodes", f"mean max coverage of {wide['mean_max_coverage']:.2f}, "
               f"within noise of the shipped policy's {ev['successes']} and {ev['mean_max_coverage']:.2f}"])
-    says(root / "docs" / "results.md", [f"**{wide['successes']}/50 = 42% (29-56%), mean max coverage {wide['mean_max_coverage']:.3f}**",
+    reward = lambda r: np.mean([pusht_reward(p["max_coverage"]) for p in r])
+    says(root / "docs" / "results.md", [f"50 episodes score {reward(ck['eval_per_episode']):.3f} (the wider U-Net's below, "
+                                        f"{reward(wide['per_episode']):.3f})",
+                                        f"**{wide['successes']}/50 = 42% (29-56%), mean max coverage {wide['mean_max_coverage']:.3f}**",
                                         "+0.02, -0.05 to +0.09 at 95%"])
     # the baseline trained four times as long still averages; its 3,000-step row is the sides study's own
     reg = {r["steps"]: r for r in json.loads((root / "data" / "studies" / "pusht" /

@@ -237,8 +237,16 @@ def test_can_from_the_cameras_is_picked_off_its_hour_curve_and_beats_its_first_p
     says(ROOT / "notebooks" / "07_benchmark.ipynb", [
         "rises from 5/20 at 2,000 steps to 20/20 at 8,000 (43 minutes)",
         "the new policy solves 10 that it did not and fails 1 that it solved",
-        "only just touch (87-99% against 65-87%)", "stopped after 5,000 steps (26 minutes, 9 epochs), had solved 78% (65-87%)"])
-    says(ROOT / "docs" / "results.md", ["**48/50 = 96% (87–99%)**", "p = 0.012", "| solved of 20 study episodes | 5 | 13 | 17 | 20 | 20 | 20 |"])
+        "only just overlap (87-99% against 65-87%), while the pairs favour the new one 10 to 1", "stopped after 5,000 steps (26 minutes, 9 epochs), had solved 78% (65-87%)"])
+    minutes = " | ".join(f"{p['train_seconds'] / 60:.1f}" for p in pts)
+    grasp = " | ".join(str(p["failure_phases"]["grasp"]) for p in pts)
+    ev = rec["eval"]
+    says(ROOT / "docs" / "results.md", ["**48/50 = 96% (87–99%)**", "p = 0.012", "| solved of 20 study episodes | 5 | 13 | 17 | 20 | 20 | 20 |",
+                                        f"| minutes of training | {minutes} |", f"| failures at the grasp | {grasp} |",
+                                        f"{round(ev['mean_steps_success'])} steps a success", f"{ev['episodes_per_minute']:.1f} episodes a minute",
+                                        f"just overlap ({rec['eval']['ci95'][0]:.1%} against {first['eval']['ci95'][1]:.1%})"])
+    says(ROOT / "README.md", [f"Can from cameras: {ev['successes']}/50 ({ev['ci95'][0]:.0%}–{ev['ci95'][1]:.0%}), "
+                              f"{rec['train']['wall_seconds'] / 60:.0f} minutes".replace("%–", "–")])
 
 
 def test_the_mh_image_record_backs_what_notebook_07_says_of_mixed_quality_demos_from_the_cameras():

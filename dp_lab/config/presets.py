@@ -49,7 +49,9 @@ PRESETS: dict[str, Config] = {
     # PickPlaceCan from the two cameras plus proprioception: the stack_image network and horizon, with
     # the steps that fit a 30-minute budget on 2 cores in bf16 when the machine is at its slowest
     # (0.18-0.33 s a step measured on the same data on the same day). It took 26.4 minutes and reached
-    # 78% on the evaluation seeds at T_a = 4 (the low-dim policy: 98%); the 0.90 target needs more steps.
+    # 78% on the evaluation seeds at T_a = 4 (the low-dim policy: 98%). The shipped can_image is this
+    # recipe given the hour (--set train.num_steps=11000 train.snapshot_every=2000; 58.9 minutes in bf16,
+    # its curve level from 8,000 steps), its step-11,000 snapshot: 48/50, its record.
     "can_image": Config(unet=UnetConfig(down_dims=(32, 64, 128), diffusion_step_embed_dim=128),
                         horizon=HorizonConfig(n_action_steps=4),
                         obs=ObsConfig(lowdim_keys=PROPRIO, image_keys=CAMERAS),
