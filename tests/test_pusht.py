@@ -217,12 +217,13 @@ def test_notebook_09_says_what_its_json_holds():
     dp, rg = (next(p for p in study["policies"] if p["name"] == n) for n in ("diffusion", "regression"))
     ds, ev, e = rec["demo_sides"], ck["eval"], rec["expert"]
     at = {p["step"]: p for p in curve["points"]}
+    reward = lambda r: np.mean([pusht_reward(p["max_coverage"]) for p in r])      # the paper's and lerobot's score
     assert e["successes"] / e["attempts"] >= 0.95 and min(ds["left"], ds["right"]) >= 0.3 * rec["episodes"]
     assert demo_sides_of_shipped() == {k: ds[k] for k in ("left", "right", "neither")}
     said = [f"**{e['successes']} of its {e['attempts']} attempts**", f"clockwise (\"left\") in {ds['left']}",
             f"counter-clockwise (\"right\") in {ds['right']}", f"**{ev['successes']}/50**",
             f"**mean max coverage of {ev['mean_max_coverage']:.3f}**",
-            f"that scale ours is **{np.mean([pusht_reward(p['max_coverage']) for p in ck['eval_per_episode']]):.3f}**",
+            f"that scale ours is **{reward(ck['eval_per_episode']):.3f}**",
             f"left in {dp['left']['count']} and right in "
             f"{dp['right']['count']} of its {dp['rollouts']} rollouts, within noise of each other",
             f"straight at the T** in {rg['neither']['count']} of its {rg['rollouts']}",
@@ -257,7 +258,6 @@ def test_notebook_09_says_what_its_json_holds():
     assert statistics.mean(diff) - half < 0 < statistics.mean(diff) + half                # "within noise", paired
     says(nb, [f"solved {wide['successes']} of the 50 evaluation episodes", f"mean max coverage of {wide['mean_max_coverage']:.2f}, "
               f"within noise of the shipped policy's {ev['successes']} and {ev['mean_max_coverage']:.2f}"])
-    reward = lambda r: np.mean([pusht_reward(p["max_coverage"]) for p in r])
     says(root / "docs" / "results.md", [f"50 episodes score {reward(ck['eval_per_episode']):.3f} (the wider U-Net's below, "
                                         f"{reward(wide['per_episode']):.3f})",
                                         f"**{wide['successes']}/50 = 42% (29-56%), mean max coverage {wide['mean_max_coverage']:.3f}**",
@@ -302,7 +302,7 @@ def test_the_results_page_measures_the_demos_last_stretch_from_the_shipped_buffe
         cov = np.array([coverage_of(p) for p in pose[s:e]])
         for level in after:
             after[level].append(e - s - (int(np.argmax(cov >= level)) if (cov >= level).any() else e - s))
-        a = agent[s + e - s - after[0.8][-1]:e]
+        a = agent[e - after[0.8][-1]:e]
         travel.append(np.linalg.norm(np.diff(a, axis=0), axis=1).sum())
     total = int(ends[-1])
     ck = json.loads((root / "data" / "checkpoints" / "pusht_lowdim.json").read_text())

@@ -207,7 +207,7 @@ def test_the_image_records_back_what_notebook_07_says_of_the_cameras():
 def test_can_from_the_cameras_is_picked_off_its_hour_curve_and_beats_its_first_policy_episode_by_episode():
     """Notebook 07's Can image curve and results page: planned for 11,000 steps inside the hour, level from
     8,000 (plateaued, not starved); the pick is the rule's (the best snapshot inside 60 minutes, ties to the
-    later); against the first image policy (5,000 steps, kept record) the intervals touch, the pairs differ."""
+    later); against the first image policy (5,000 steps, kept record) the intervals just overlap, the pairs differ."""
     import math
     from collections import Counter
 
@@ -227,7 +227,7 @@ def test_can_from_the_cameras_is_picked_off_its_hour_curve_and_beats_its_first_p
     assert curve["plateau"]["step"] == 8000 and round(curve["plateau"]["train_seconds"] / 60) == 43
     assert round(rec["train"]["final_metrics"]["epoch"]) == 20 and round(first["train"]["final_metrics"]["epoch"]) == 9
     assert (first["train"]["steps"], first["eval"]["successes"], rec["eval"]["successes"]) == (5000, 39, 48)
-    assert first["eval"]["ci95"][1] > rec["eval"]["ci95"][0] and not apart(first["eval"], rec["eval"])   # "just touch"
+    assert first["eval"]["ci95"][1] > rec["eval"]["ci95"][0] and not apart(first["eval"], rec["eval"])   # "just overlap"
     assert round(first["eval"]["ci95"][1] * 100) == round(rec["eval"]["ci95"][0] * 100) == 87
     was = {e["seed"]: e["success"] for e in first["eval_per_episode"]}
     pairs = Counter((was[e["seed"]], e["success"]) for e in rec["eval_per_episode"])
