@@ -200,4 +200,4 @@ def test_the_first_lift_measurement_reads_as_the_results_page_says():
     says(root.parents[1] / "notebooks" / "07_benchmark.ipynb", (
         "On Lift the three recipes are **within noise** at every point and at their picks (48/50 frozen, 47/50 fine-tuned, "
         "49/50 end to end)", "2,000 policy steps took 5.3 minutes against 11.3",
-        "reached 20/20 of the study episodes in 9.0 minutes", f"Square from the cameras ({square_image['success_rate']:.0%} end to end)"))
+        "reached 20/20 of the study episodes in 9.0 minutes", f"Square from the cameras ({square_image['success_rate']:.0%} end to end, given the hour)"))

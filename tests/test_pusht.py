@@ -111,6 +111,40 @@ def test_the_expert_solves_starts_and_its_first_walk_round_is_recorded():
     assert corner_error(GOAL_POSE) == 0.0
 
 
+def _expert_lengths(style, seeds):
+    """Actions the expert of ``style`` takes to solve each start (None where it does not)."""
+    spec = get_task("PushT")
+    env, expert = spec.make_env(), spec.make_expert(style=style)
+    lengths = []
+    for seed in seeds:
+        obs = reset_seeded(env, seed)
+        expert.reset(obs, expert_rng(seed))
+        for t in range(spec.demo_max_steps):
+            obs, _, _, _ = env.step(expert.act(obs))
+            if env._check_success():
+                break
+        lengths.append(t + 1 if env._check_success() else None)
+    return lengths
+
+
+def test_the_steady_expert_solves_the_same_starts_in_fewer_actions_and_collect_records_its_style(tmp_path):
+    import h5py
+
+    from dp_lab.data.collect import record_demos
+
+    seeds = range(10, 14)
+    replan, steady = _expert_lengths("replan", seeds), _expert_lengths("steady", seeds)
+    assert None not in steady and sum(steady) < 0.9 * sum(n for n in replan if n), (replan, steady)
+    with pytest.raises(ValueError, match="style must be one of replan, steady"):
+        get_task("PushT").make_expert(style="fast")
+    with pytest.raises(ValueError, match="not one of the PushT expert's styles"):
+        record_demos("PushT", 1, tmp_path / "x.hdf5", style="fast", progress=False)
+    out = record_demos("PushT", 1, tmp_path / "demo.hdf5", seed_start=10, style="steady", progress=False)
+    assert out["steps"] == [steady[0]]
+    with h5py.File(tmp_path / "demo.hdf5") as f:
+        assert f["data"].attrs["dp_lab_expert_style"] == "steady"
+
+
 def test_side_of_reads_the_way_round_from_the_path():
     pose = np.array([256.0, 256.0, 0.0])
     centre = np.array([256.0, 256.0 + 45.0 * 0.9])   # near the T's centroid

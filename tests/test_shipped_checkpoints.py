@@ -182,7 +182,7 @@ def test_the_square_records_back_what_notebook_07_says_of_mixed_quality_demos():
 
 def test_the_image_records_back_what_notebook_07_says_of_the_cameras():
     """Notebook 07, section 2, and the README: Can from the cameras given the hour holds its ground against
-    the state policy; Square from the cameras, trained 28 minutes on far fewer samples, does not."""
+    the state policy; Square from the cameras, given the hour too but on far fewer samples than its state policy, does not."""
     from claims import apart, says
 
     can, sq, can_low, sq_low = (json.loads((CKPTS / f"{n}.json").read_text())
@@ -194,46 +194,59 @@ def test_the_image_records_back_what_notebook_07_says_of_the_cameras():
     assert not apart(can["eval"], can_low["eval"]) and apart(sq["eval"], sq_low["eval"])   # "holds its ground", "does not"
     assert can["eval"]["success_rate"] >= 0.90 > can["eval"]["ci95"][0]       # "over its 0.90 target on the point estimate"
     assert sq["eval"]["success_rate"] < 0.60                                   # Square image, below issue 30's target
-    assert (round(can["train"]["wall_seconds"] / 60), round(sq["train"]["wall_seconds"] / 60)) == (59, 28)
+    assert (round(can["train"]["wall_seconds"] / 60), round(sq["train"]["wall_seconds"] / 60)) == (59, 60)
     cfg = torch.load(CKPTS / "can_image.pt", weights_only=True)["config"]
     low_cfg = torch.load(CKPTS / "can_lowdim.pt", weights_only=True)["config"]
     assert (cfg["train"]["batch_size"], low_cfg["train"]["batch_size"]) == (64, 256)
     assert (can["train"]["steps"], can_low["train"]["steps"]) == (11000, 9000)   # "11,000 steps of 64 ... 9,000 of 256"
     assert can["eval"]["failure_phases"] == {"grasp": 1, "transport": 1, "place": 0, "release": 0}
     says(ROOT / "notebooks" / "07_benchmark.ipynb", ["Can 96% (87-99%) against the state policy's 98% (90-100%), within noise",
-                                                     "Can 1 grasp, 1 transport; Square 19 grasp, 13 transport"])
+                                                     "Can 1 grasp, 1 transport; Square 15 grasp, 11 transport, 2 place, 8 release",
+                                                     "Square 28% (17-42%) against 94% (84-98%)"])
+    assert sq["eval"]["failure_phases"] == {"grasp": 15, "transport": 11, "place": 2, "release": 8}
+
+
+def _hour_pick(name: str, first_record: str, successes: list, picked: int):
+    """An image policy given the hour: its record, the first policy's kept record, its curve's points, the
+    episode pairs (first, new) and their two-sided sign-test p; checks the curve's successes, its settings and
+    that the shipped step is the rule's (the best snapshot inside 60 logged minutes, ties to the later)."""
+    import math
+    from collections import Counter
+
+    from dp_lab.studies.curves import read_curve
+
+    rec = json.loads((CKPTS / f"{name}.json").read_text())
+    first = json.loads((ROOT / first_record).read_text())
+    curve = read_curve(ROOT / rec["curve"]["json"])
+    pts = curve["points"]
+    assert [p["successes"] for p in pts] == successes and all(p["episodes"] == 20 for p in pts)
+    assert curve["settings"]["seed"] == 2_000_000 and curve["settings"]["n_action_steps"] == 4
+    inside = [p for p in pts if p["train_seconds"] <= 3600]
+    assert max(inside, key=lambda p: (p["successes"], p["step"]))["step"] == rec["train"]["steps"] == picked
+    assert first["eval"]["seed_start"] == rec["eval"]["seed_start"]
+    was = {e["seed"]: e["success"] for e in first["eval_per_episode"]}
+    pairs = Counter((was[e["seed"]], e["success"]) for e in rec["eval_per_episode"])
+    n, k = pairs[(False, True)] + pairs[(True, False)], min(pairs[(False, True)], pairs[(True, False)])
+    return rec, first, curve, pairs, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
 
 
 def test_can_from_the_cameras_is_picked_off_its_hour_curve_and_beats_its_first_policy_episode_by_episode():
     """Notebook 07's Can image curve and results page: planned for 11,000 steps inside the hour, level from
     8,000 (plateaued, not starved); the pick is the rule's (the best snapshot inside 60 minutes, ties to the
     later); against the first image policy (5,000 steps, kept record) the intervals just overlap, the pairs differ."""
-    import math
-    from collections import Counter
-
     from claims import apart, says
-    from dp_lab.studies.curves import read_curve
 
-    rec = json.loads((CKPTS / "can_image.json").read_text())
-    first = json.loads((ROOT / "data/studies/can_hour/can_image_5k_record.json").read_text())
-    curve = read_curve(ROOT / rec["curve"]["json"])
+    rec, first, curve, pairs, sign_p = _hour_pick("can_image", "data/studies/can_hour/can_image_5k_record.json",
+                                                  [5, 13, 17, 20, 20, 20], 11000)
     assert rec["curve"] == {"json": "data/studies/can_hour/image_seed0.json", "picked_step": 11000,
                             "status": "plateaued", "last_step": 11000}
     pts = curve["points"]
-    assert [p["successes"] for p in pts] == [5, 13, 17, 20, 20, 20] and all(p["episodes"] == 20 for p in pts)
-    assert curve["settings"]["seed"] == 2_000_000 and curve["settings"]["n_action_steps"] == 4
-    inside = [p for p in pts if p["train_seconds"] <= 3600]
-    assert max(inside, key=lambda p: (p["successes"], p["step"]))["step"] == rec["train"]["steps"] == 11000
     assert curve["plateau"]["step"] == 8000 and round(curve["plateau"]["train_seconds"] / 60) == 43
     assert round(rec["train"]["final_metrics"]["epoch"]) == 20 and round(first["train"]["final_metrics"]["epoch"]) == 9
     assert (first["train"]["steps"], first["eval"]["successes"], rec["eval"]["successes"]) == (5000, 39, 48)
     assert first["eval"]["ci95"][1] > rec["eval"]["ci95"][0] and not apart(first["eval"], rec["eval"])   # "just overlap"
     assert round(first["eval"]["ci95"][1] * 100) == round(rec["eval"]["ci95"][0] * 100) == 87
-    was = {e["seed"]: e["success"] for e in first["eval_per_episode"]}
-    pairs = Counter((was[e["seed"]], e["success"]) for e in rec["eval_per_episode"])
-    assert (pairs[(False, True)], pairs[(True, False)]) == (10, 1)
-    n = pairs[(False, True)] + pairs[(True, False)]
-    assert round(2 * sum(math.comb(n, k) for k in range(pairs[(True, False)] + 1)) / 2 ** n, 3) == 0.012
+    assert (pairs[(False, True)], pairs[(True, False)]) == (10, 1) and round(sign_p, 3) == 0.012
     says(ROOT / "notebooks" / "07_benchmark.ipynb", [
         "rises from 5/20 at 2,000 steps to 20/20 at 8,000 (43 minutes)",
         "the new policy solves 10 that it did not and fails 1 that it solved",
@@ -249,17 +262,51 @@ def test_can_from_the_cameras_is_picked_off_its_hour_curve_and_beats_its_first_p
                               f"{rec['train']['wall_seconds'] / 60:.0f} minutes".replace("%–", "–")])
 
 
+def test_square_from_the_cameras_is_picked_off_its_hour_curve_and_is_within_noise_of_its_first_policy():
+    """Notebook 07's Square image curve and the results page: planned for 11,000 steps, the pick the rule's
+    (the best snapshot inside 60 logged minutes, ties to the later: step 10,000, as step 11,000 passed the hour);
+    against the first image policy (7,000 steps, kept record) within noise, and the pairs do not decide it."""
+    from claims import apart, says
+
+    rec, first, curve, pairs, sign_p = _hour_pick("square_image", "data/studies/square_hour/square_image_7k_record.json",
+                                                  [0, 1, 2, 5, 5, 5], 10000)
+    assert rec["curve"] == {"json": "data/studies/square_hour/image_seed0.json", "picked_step": 10000,
+                            "status": "plateaued", "last_step": 11000}
+    pts = curve["points"]
+    inside = [p for p in pts if p["train_seconds"] <= 3600]
+    assert pts[-1]["train_seconds"] > 3600 and inside[-1]["step"] == 10000                     # "11,000 passed the hour"
+    assert curve["plateau"]["step"] == 6000
+    assert round(rec["train"]["final_metrics"]["epoch"]) == 17 and round(first["train"]["final_metrics"]["epoch"]) == 12
+    assert (first["train"]["steps"], first["eval"]["successes"], rec["eval"]["successes"]) == (7000, 8, 14)
+    assert not apart(first["eval"], rec["eval"]) and rec["eval"]["success_rate"] < 0.60          # "within noise"; target missed
+    assert (pairs[(False, True)], pairs[(True, False)]) == (9, 3) and round(sign_p, 2) == 0.15
+    says(ROOT / "notebooks" / "07_benchmark.ipynb", [
+        "holds at 5/20 from 8,000 (50 minutes)", "solves 28% (17-42%) of the evaluation episodes",
+        "against 16% (8-29%) for the first Square image policy (7,000 steps, 28 minutes, 12 epochs): within noise",
+        "9 episodes only the new one solves against 3 only the old", "(sign test p = 0.15)"])
+    minutes = " | ".join(f"{p['train_seconds'] / 60:.1f}" for p in pts)
+    grasp = " | ".join(str(p["failure_phases"]["grasp"]) for p in pts)
+    ev = rec["eval"]
+    says(ROOT / "docs" / "results.md", ["**14/50 = 28% (17–42%)**", "(sign test p = 0.15)",
+                                        "| solved of 20 study episodes | 0 | 1 | 2 | 5 | 5 | 5 |",
+                                        f"| minutes of training | {minutes} |", f"| failures at the grasp | {grasp} |",
+                                        f"{round(ev['mean_steps_success'])} steps a success", f"{ev['episodes_per_minute']:.1f} episodes a minute",
+                                        "| 10,000 steps, 59.7 min (the best snapshot of its curve inside the hour; 7,000 steps of a shorter plan gave 8/50) | 14/50 = 28% (17–42%) at T_a = 4 |"])
+
+
 def test_the_mh_image_record_backs_what_notebook_07_says_of_mixed_quality_demos_from_the_cameras():
-    """Notebook 07, section 5, and the README: the Square image policies from ph-like and from mh-like
-    demos, one recipe and one step count, so only the demos differ; both far below the states' policies."""
+    """Notebook 07, section 5: the Square image policies from ph-like (the first one, 7,000 steps, its record
+    kept) and from mh-like demos, one recipe and one step count, so only the demos differ; both far below the
+    states' policies."""
     from collections import Counter
 
-    ph, mh, mh_low = (json.loads((CKPTS / f"{n}.json").read_text())
-                      for n in ("square_image", "square_image_mh", "square_lowdim_mh"))
-    cfg_ph, cfg_mh = (torch.load(CKPTS / f"{n}.pt", weights_only=True)["config"] for n in ("square_image", "square_image_mh"))
-    for part in set(cfg_ph) - {"data"}:                                          # "the same recipe"
-        assert cfg_ph[part] == cfg_mh[part], part
-    assert {**cfg_ph["data"], "image_cache_mib": 0} == {**cfg_mh["data"], "image_cache_mib": 0}   # RAM, not maths
+    ph = json.loads((ROOT / "data/studies/square_hour/square_image_7k_record.json").read_text())
+    mh, mh_low = (json.loads((CKPTS / f"{n}.json").read_text()) for n in ("square_image_mh", "square_lowdim_mh"))
+    recipe = lambda cmd: cmd.split("--config ")[1].split()[0]                      # "the same recipe": the preset,
+    assert recipe(ph["train_command"]) == recipe(mh["train_command"]) == "square_image"   # with precision and RAM only
+    assert [s for s in mh["train_command"].split("--set ")[1].split(" --out")[0].split()] == [
+        "train.precision=bf16", "data.image_cache_mib=4096"]
+    assert ph["train_command"].split("--set ")[1].split(" --out")[0] == "train.precision=bf16"
     assert ph["train"]["steps"] == mh["train"]["steps"] == 7000                  # "the same 7,000 steps"
     assert mh["train"]["wall_seconds"] <= 60 * 60                               # inside Square's budget
     assert mh["data"] == {**mh_low["data"], "commands": mh["data"]["commands"]}  # the mh-like demos of section 5

@@ -115,7 +115,8 @@ def register(sub) -> None:
     c.add_argument("--keyboard", action="store_true", help="record as robosuite's keyboard teleop would (the "
                    "summer report's demos): one key at a time, fixed steps; give --max-steps room (Lift: 400)")
     c.add_argument("--style", default=None, help="the expert's demo style, where it has styles "
-                   "(NutAssemblySquare: ph, one proficient style; mh, a mixture of three operators' qualities)")
+                   "(NutAssemblySquare: ph, one proficient style; mh, a mixture of three operators' qualities; "
+                   "PushT: replan, steps back before every push; steady, walks faster and pushes on from its contact)")
     c.add_argument("--camera-names", nargs="*", default=[], help="a task that records itself (PushT: overhead): its "
                    "cameras, rendered as it records (a robosuite task's come from states-to-obs)")
     c.add_argument("--camera-size", type=whole(16, 1024), default=96, help="with --camera-names: their size in px")

@@ -158,8 +158,8 @@ def _check_record(spec, n_demos, seed_start, max_steps, action_noise, style, key
                              f"({', '.join(styles) or 'it has none'})")
     if camera_names and spec.make_env is None:
         raise ValueError(f"record_demos: {spec.name}'s cameras are rendered from the recorded states by states-to-obs")
-    if spec.make_env is not None and (action_noise or style or keyboard):
-        raise ValueError(f"record_demos: {spec.name} records its expert as it is: no action_noise, style or keyboard")
+    if spec.make_env is not None and (action_noise or keyboard):
+        raise ValueError(f"record_demos: {spec.name} records its expert as it is: no action_noise or keyboard")
 
 
 def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_start: int = 0,
@@ -172,7 +172,8 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
     successes), so the file records each demo's seed in ``attrs['seed']``. ``action_noise`` (std, in
     action units, arm dims only) perturbs the executed actions while the file keeps the expert's
     clean actions as labels; then ``states`` no longer follow from replaying ``actions``. ``style``
-    picks one of the expert's demo styles, for experts that have them (NutAssemblySquare: "ph", "mh").
+    picks one of the expert's demo styles, for experts that have them (NutAssemblySquare: "ph", "mh";
+    PushT: "replan", "steady").
     ``keyboard`` records the way robosuite's keyboard teleop does (the summer report's demos): the
     expert's commands squeezed through a keyboard, one key at a time, fixed steps
     (:class:`dp_lab.sim.tasks.keyboard.KeyboardLikeExpert` at its ``KEYBOARD_STEPS``); its demos are about
@@ -195,7 +196,7 @@ def record_demos(task: str, n_demos: int, out_path: str | os.PathLike, seed_star
         out = safety.as_output(out_path, "demo", overwrite=overwrite)
         safety.ready(out)
         return record_self(spec, n_demos, out, seed_start=seed_start, max_steps=max_steps, max_attempts=max_attempts,
-                           camera_names=camera_names, camera_size=camera_size, progress=progress)
+                           camera_names=camera_names, camera_size=camera_size, progress=progress, style=style)
     from ..sim.setup import check_robot
     check_robot(robot, "record_demos")              # an unknown --robot is refused before --dry-run's plan
     out = safety.as_output(out_path, "demo", overwrite=overwrite)

@@ -5,7 +5,8 @@ their images are rendered later from MuJoCo states. A task with its own factory
 (:attr:`dp_lab.sim.tasks.Task.make_env`) hands its observations on every step, so one pass writes
 the robomimic-style file that ``to-zarr`` and ``train`` read::
 
-    data                attrs: env_args (JSON: env_name, env_kwargs), dp_lab_recorder = "task", total
+    data                attrs: env_args (JSON: env_name, env_kwargs), dp_lab_recorder = "task", total,
+                        dp_lab_expert_style (the expert's style, "default" when none was asked for)
     data/demo_1         attrs: seed, source, device, num_samples
         states          (T, D_state) the env's get_state() before each action (Push-T: agent x, y, T x, y, angle)
         actions         (T, D_a)
@@ -36,10 +37,11 @@ SELF_RECORDED = "task"   # data.attrs["dp_lab_recorder"] of such a file: its dem
 
 def record_self(spec, n_demos: int, out: "safety.Output", seed_start: int = 0, max_steps: int | None = None,
                 max_attempts: int | None = None, camera_names: Sequence[str] = (), camera_size: int = 96,
-                progress: bool = True) -> dict:
+                progress: bool = True, style: str | None = None) -> dict:
     """Record ``n_demos`` successful demos of the scripted expert of task ``spec`` into ``out``.
 
-    Attempt ``i`` is episode ``seed_start + i``; ``camera_names`` are rendered into ``obs`` too.
+    Attempt ``i`` is episode ``seed_start + i``; ``camera_names`` are rendered into ``obs`` too;
+    ``style`` is the expert's (its default when None).
     Returns {"path", "seeds", "attempts", "successes", "steps", "sides"} (``sides``: the expert's first
     way round the block per demo, where it keeps one, as Push-T's does).
     """
@@ -52,7 +54,7 @@ def record_self(spec, n_demos: int, out: "safety.Output", seed_start: int = 0, m
     max_steps = max_steps or spec.demo_max_steps
     max_attempts = max_attempts or 2 * n_demos + 10
     env = make_env(spec.name, camera_names=tuple(camera_names), camera_size=camera_size)
-    expert = spec.make_expert()
+    expert = spec.make_expert(**({} if style is None else {"style": style}))
     demos, tried = [], 0
     bar = tqdm(total=n_demos, desc=f"collect {spec.name}", disable=not progress)
     try:
@@ -84,7 +86,7 @@ def record_self(spec, n_demos: int, out: "safety.Output", seed_start: int = 0, m
         raise CollectionError(f"only {len(demos)} of {n_demos} {spec.name} demos succeeded in {tried} attempts; "
                               f"nothing was written to {out.shown}")
     with out.write() as tmp:
-        _write(tmp, spec, demos)
+        _write(tmp, spec, demos, style)
     return {"path": out.shown, "seeds": [d["seed"] for d in demos], "attempts": tried, "successes": len(demos),
             "steps": [len(d["actions"]) for d in demos], "sides": [d["side"] for d in demos]}
 
@@ -130,9 +132,10 @@ def append_self_recorded(out_path: str | os.PathLike, demos: Sequence[dict], spe
     return out.shown
 
 
-def _write(tmp: os.PathLike, spec, demos: list[dict]) -> None:
+def _write(tmp: os.PathLike, spec, demos: list[dict], style: str | None = None) -> None:
     with safety.hdf5_file(tmp, "w") as f:
         grp = _start(f, spec)
+        grp.attrs["dp_lab_expert_style"] = style or "default"
         grp.attrs["total"] = int(sum(len(d["actions"]) for d in demos))
         for n, d in enumerate(demos, start=1):
             f.room()

@@ -15,6 +15,12 @@ counter-clockwise ("right"). The expert takes the
 shorter way when one is clearly shorter (by more than ``SIDE_MARGIN``), and otherwise tosses a
 coin from its episode generator, so the demos hold both ways round in about equal numbers. Each
 walk's side is kept in ``sides`` (the first in ``first_side``).
+
+Two styles (``style``; ``collect --style``). ``"replan"``, the default and the shipped demos', chooses
+afresh after every push and steps back from the T before each one; near the target it spends most of
+its actions walking round the T between small pushes. ``"steady"`` walks twice as fast (``STEADY_WALK``
+px ahead) and, when the contact it chooses is the one it has just pushed, pushes on from where it is
+instead of stepping back: shorter demos, nearer the length of the human ones.
 """
 
 from __future__ import annotations
@@ -23,13 +29,14 @@ import numpy as np
 
 from .pusht import AGENT_RADIUS, GOAL_POSE, SUCCESS_COVERAGE, T_CORNERS, coverage_of, keypoints, rotation
 
-__all__ = ["PushTExpert", "corner_error", "SIDE_MARGIN", "OUTLINE"]
+__all__ = ["PushTExpert", "corner_error", "SIDE_MARGIN", "OUTLINE", "STEADY_WALK"]
 
 SIDE_MARGIN = np.deg2rad(60)   # a way round shorter by more than this is taken; else a coin decides
 PUSH_ACTIONS = 4               # actions of one push before planning again
 CLEAR = AGENT_RADIUS + 4.0     # how far outside the T the agent starts a push (px)
 WALK = 35.0                    # px per action while walking (a PD target this far ahead)
 ROUND = AGENT_RADIUS + 14.0    # how wide of the T's outline the walk round it goes
+STEADY_WALK = 70.0             # the same for the "steady" style
 GOAL_CORNERS = keypoints(GOAL_POSE)
 OUTLINE = [3, 2, 1, 7, 6, 5, 4, 0]   # T_CORNERS in order round the T's outline
 
@@ -62,12 +69,19 @@ def _candidates() -> tuple[np.ndarray, np.ndarray]:
 class PushTExpert:
     """Scripted Push-T from any start; ``act(obs)`` gives the next target position (2,) in px."""
 
-    def __init__(self):
+    STYLES = ("replan", "steady")
+
+    def __init__(self, style: str = "replan"):
         from .pusht import PushT
+        if style not in self.STYLES:
+            raise ValueError(f"PushTExpert: style must be one of {', '.join(self.STYLES)}, got {style!r}")
+        self.style = style
+        self._stride = STEADY_WALK if style == "steady" else WALK
         self._world = PushT()              # a private copy of the physics, for trying pushes
         self._pts, self._normals = _candidates()
         self.phase, self.done, self.retries = "push", False, 0
         self._banned: set[int] = set()
+        self._last_i: int | None = None    # the contact of the push just finished
 
     def reset(self, obs: dict, rng: np.random.Generator) -> None:
         self.rng = rng
@@ -76,6 +90,7 @@ class PushTExpert:
         self.sides: list[str] = []
         self._banned: set[int] = set()     # candidates the walk could not reach from here
         self._trail: list[np.ndarray] = []
+        self._last_i = None
         self.phase, self.done, self.retries = "push", False, 0
 
     @property
@@ -129,7 +144,7 @@ class PushTExpert:
         t = self._outline(pose)
         if not LineString([agent, pre]).intersects(t.buffer(AGENT_RADIUS - 1.0)):
             self.side = None
-            return self._toward(agent, pre, WALK)
+            return self._toward(agent, pre, self._stride)
         if t.distance(Point(agent)) < ROUND - 4.0:          # too close to go round: step away from the T first
             near = np.array(nearest_points(t, Point(agent))[0].coords[0])
             away = agent - near
@@ -146,7 +161,7 @@ class PushTExpert:
             self.sides.append("right" if self.side > 0 else "left")
         ahead = (self.side * (ang - here)) % (2 * np.pi)
         ahead[ahead < np.deg2rad(15)] += 2 * np.pi       # a corner just passed is behind
-        return self._toward(agent, ring[int(np.argmin(ahead))], WALK)
+        return self._toward(agent, ring[int(np.argmin(ahead))], self._stride)
 
     @staticmethod
     def _ring(agent, t):
@@ -184,6 +199,12 @@ class PushTExpert:
         n = float(np.linalg.norm(d))
         return np.asarray(b, float) if n <= most else a + d * (most / n)
 
+    def _at_contact(self, plan) -> float:
+        """How near (px) the agent must be to a push's start to begin it: "steady" pushes on when the push
+        is the one it just made (the agent already on the T, a few px past the start); "replan" steps back."""
+        on = self.style == "steady" and plan.get("i") == self._last_i
+        return CLEAR + 3.0 if on else 3.0
+
     # -- acting --------------------------------------------------------------------------------------
     def act(self, obs: dict) -> np.ndarray:
         agent = np.asarray(obs["agent_pos"], float)
@@ -201,7 +222,7 @@ class PushTExpert:
             self.plan = self._try(agent, pose)
             self.plan.update(pushed=0, pose=pose)
             p = self.plan
-        if p["pushed"] == 0 and np.linalg.norm(agent - p["pre"]) > 3.0:
+        if p["pushed"] == 0 and np.linalg.norm(agent - p["pre"]) > self._at_contact(p):
             self.phase = "walk"
             self._trail.append(agent)
             if len(self._trail) > 60 or (len(self._trail) > 8 and
@@ -218,5 +239,5 @@ class PushTExpert:
             p["pushed"] += 1
             target = p["pre"] + p["dir"] * (p["step"] * p["pushed"] + CLEAR - AGENT_RADIUS)
             if p["pushed"] >= PUSH_ACTIONS:
-                self.plan = None
+                self.plan, self._last_i = None, p["i"]
         return np.clip(target, 15.0, 497.0)
