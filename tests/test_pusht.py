@@ -401,3 +401,48 @@ def test_the_sides_rollouts_give_a_policy_the_cameras_it_reads():
     assert policy.seen and set(policy.seen) == {(1, 2, 96, 96, 3)}
     assert rows[0]["steps"] == 8 and rows[0]["side"] in ("left", "right", "neither")
     assert len(rows[0]["path"]) >= 2
+
+
+def test_the_steady_experts_demos_and_policy_read_as_the_results_page_says():
+    """docs/results.md's steadier-expert run: its demos' length, last stretch and sides, its curve, and its pick
+    against the shipped policy on the same 50 evaluation episodes (within noise; the pairs and coverage)."""
+    import math
+    from collections import Counter
+    from pathlib import Path
+
+    from claims import apart, says
+
+    root = Path(__file__).resolve().parents[1]
+    study = root / "data" / "studies" / "pusht"
+    demos = json.loads((study / "pusht_steady_demos.json").read_text())["buffers"]
+    curve = json.loads((study / "pusht_steady_curve.json").read_text())
+    new = json.loads((study / "pusht_steady_eval.json").read_text())
+    old = json.loads((root / "data" / "checkpoints" / "pusht_lowdim.json").read_text())
+    steady, replan = demos["steady"], demos["replan"]
+    assert steady["demos"] == 200 and steady["mean_len"] < replan["mean_len"] and steady["after80"] < replan["after80"]
+    assert min(steady["sides"]["left"], steady["sides"]["right"]) >= 0.3 * steady["demos"]    # "each side over 30% still"
+    pts = curve["points"]
+    assert [p["successes"] for p in pts] == [0, 0, 0, 4, 10, 9]
+    inside = [p for p in pts if p["train_seconds"] <= 1800]
+    assert max(inside, key=lambda p: (p["successes"], p["step"]))["step"] == 4000 == curve["best"]["step"]
+    assert new["seed_start"] == old["eval"]["seed_start"] and not apart(new, old["eval"])      # "within noise"
+    was = {e["seed"]: e for e in old["eval_per_episode"]}
+    pairs = Counter((was[e["seed"]]["success"], e["success"]) for e in new["per_episode"])
+    n, k = pairs[(False, True)] + pairs[(True, False)], pairs[(True, False)]
+    sign_p = 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    diff = np.array([e["max_coverage"] - was[e["seed"]]["max_coverage"] for e in new["per_episode"]])
+    half = 1.96 * diff.std(ddof=1) / np.sqrt(len(diff))
+    assert diff.mean() - half < 0 < diff.mean() + half                                           # the coverage: within noise
+    failed = [e["max_coverage"] for e in new["per_episode"] if not e["success"]]
+    coverages = "/".join(f"{p['mean_max_coverage']:.2f}" for p in pts)
+    says(root / "docs" / "results.md", [
+        f"{steady['demos']} of 200 attempts solved, {steady['mean_len']:.1f} actions a demo (the shipped {replan['mean_len']:.1f}",
+        f"left {steady['sides']['left']}, right {steady['sides']['right']} and straight {steady['sides']['neither']}",
+        f"{steady['after80']:.1f} steps a demo after 80% coverage ({replan['after80']:.1f} before), with the same "
+        f"{steady['travel80']:.0f} px", f"mean max coverage {coverages}, and its pick", "0/0/0/4/10/9 of 20",
+        f"**{new['successes']}/50 = {new['success_rate']:.0%} ({new['ci95'][0]:.0%}-{new['ci95'][1]:.0%}), mean max coverage "
+        f"{new['mean_max_coverage']:.3f}** (reward {new['mean_max_reward']:.3f})".replace("%-", "-"),
+        f"{pairs[(False, True)]} only the new policy solves and {k} only the shipped one (sign test p = {sign_p:.3f})",
+        f"the coverage moves {diff.mean():+.2f} ({diff.mean() - half:+.2f} to {diff.mean() + half:+.2f})".replace("moves +", "moves "),
+        f"Of its {len(failed)} failures {sum(0.8 <= c < 0.95 for c in failed)} peak between 0.80 and 0.95 and "
+        f"{sum(c < 0.8 for c in failed)} stay below"])
