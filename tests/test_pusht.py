@@ -446,3 +446,33 @@ def test_the_steady_experts_demos_and_policy_read_as_the_results_page_says():
         f"the coverage moves {diff.mean():+.2f} ({diff.mean() - half:+.2f} to {diff.mean() + half:+.2f})".replace("moves +", "moves "),
         f"Of its {len(failed)} failures {sum(0.8 <= c < 0.95 for c in failed)} peak between 0.80 and 0.95 and "
         f"{sum(c < 0.8 for c in failed)} stay below"])
+
+
+def test_the_steady_demos_given_the_30_minutes_read_as_the_results_page_says():
+    """The same demos, 11,000 steps inside 30 logged minutes: its curve, its pick by the rule, and the 50
+    evaluation episodes against the shipped policy (apart; the pairs; the coverage within noise)."""
+    import math
+    from collections import Counter
+    from pathlib import Path
+
+    from claims import apart, says
+
+    root = Path(__file__).resolve().parents[1]
+    curve = json.loads((root / "data/studies/pusht/pusht_steady_11k_curve.json").read_text())
+    new = json.loads((root / "data/studies/pusht/pusht_steady_11k_eval.json").read_text())
+    old = json.loads((root / "data/checkpoints/pusht_lowdim.json").read_text())
+    pts = curve["points"]
+    assert [p["successes"] for p in pts] == [0, 0, 0, 3, 6, 13, 13] and pts[-1]["train_seconds"] <= 1800
+    assert max(pts, key=lambda p: (p["successes"], p["step"]))["step"] == 11000
+    assert new["success_rate"] >= 0.60 and apart(new, old["eval"]) and new["seed_start"] == old["eval"]["seed_start"]
+    was = {e["seed"]: e for e in old["eval_per_episode"]}
+    pairs = Counter((was[e["seed"]]["success"], e["success"]) for e in new["per_episode"])
+    assert (pairs[(False, True)], pairs[(True, False)]) == (17, 1)
+    assert round(2 * sum(math.comb(18, i) for i in range(2)) / 2 ** 18, 4) == 0.0001
+    diff = np.array([e["max_coverage"] - was[e["seed"]]["max_coverage"] for e in new["per_episode"]])
+    half = 1.96 * diff.std(ddof=1) / np.sqrt(len(diff))
+    says(root / "docs" / "results.md", [
+        "0/0/0/3/6/13/13 of 20", f"{pts[-1]['train_seconds'] / 60:.1f} logged minutes",
+        f"**{new['successes']}/50 = {new['success_rate']:.0%} ({new['ci95'][0]:.0%}-{new['ci95'][1]:.0%}), mean max coverage "
+        f"{new['mean_max_coverage']:.3f}** (reward\n  {new['mean_max_reward']:.3f})".replace("%-", "-").replace("\n  ", " "),
+        f"the coverage {diff.mean():+.2f} ({diff.mean() - half:+.2f} to {diff.mean() + half:+.2f})"])
