@@ -464,6 +464,7 @@ def test_the_steady_demos_given_the_30_minutes_read_as_the_results_page_says():
     pts = curve["points"]
     assert [p["successes"] for p in pts] == [0, 0, 0, 3, 6, 13, 13] and pts[-1]["train_seconds"] <= 1800
     assert max(pts, key=lambda p: (p["successes"], p["step"]))["step"] == 11000
+    assert curve["status"] == "plateaued" and curve["plateau"]["step"] == 8000                 # "level from step 8,000"
     assert new["success_rate"] >= 0.60 and apart(new, old["eval"]) and new["seed_start"] == old["eval"]["seed_start"]
     was = {e["seed"]: e for e in old["eval_per_episode"]}
     pairs = Counter((was[e["seed"]]["success"], e["success"]) for e in new["per_episode"])
@@ -472,7 +473,7 @@ def test_the_steady_demos_given_the_30_minutes_read_as_the_results_page_says():
     diff = np.array([e["max_coverage"] - was[e["seed"]]["max_coverage"] for e in new["per_episode"]])
     half = 1.96 * diff.std(ddof=1) / np.sqrt(len(diff))
     says(root / "docs" / "results.md", [
-        "0/0/0/3/6/13/13 of 20", f"{pts[-1]['train_seconds'] / 60:.1f} logged minutes",
+        "0/0/0/3/6/13/13 of 20", "level from step 8,000 (plateaued by the curve tool's rule", f"{pts[-1]['train_seconds'] / 60:.1f} logged minutes",
         f"**{new['successes']}/50 = {new['success_rate']:.0%} ({new['ci95'][0]:.0%}-{new['ci95'][1]:.0%}), mean max coverage "
         f"{new['mean_max_coverage']:.3f}** (reward\n  {new['mean_max_reward']:.3f})".replace("%-", "-").replace("\n  ", " "),
         f"the coverage {diff.mean():+.2f} ({diff.mean() - half:+.2f} to {diff.mean() + half:+.2f})"])
